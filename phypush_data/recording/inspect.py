@@ -1,0 +1,69 @@
+"""Describe a recording: channels, time span, pushes with labels, integrity. Pure data out."""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from phypush_data.recording import channels
+from phypush_data.recording.reader import Recording, read_recording
+
+
+def _summary_counts(path: Path) -> dict[str, int] | None:
+    """Message counts per topic from the file's statistics record (closed files only)."""
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # noqa: BLE001 - any failure just means: no usable summary
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    by_id = summary.statistics.channel_message_counts
+    return {ch.topic: by_id.get(ch.id, 0) for ch in summary.channels.values()}
+
+
+def _labels(push) -> dict:
+    lab = push.header.labels
+    return {"mass_kg": lab.mass_kg, "mass_source": lab.mass_source.value, "mu": lab.mu,
+            "mu_source": lab.mu_source.value}
+
+
+def describe_recording(path: str | Path) -> dict:
+    """Everything `phypush-data inspect` shows for one file, as JSON-ready data."""
+    path = Path(path)
+    rec: Recording = read_recording(path)
+    counts = _summary_counts(path) if rec.integrity.summary_present else None
+    counts = counts or {t: rec.message_counts.get(t, 0) for t in rec.message_counts}
+    samples = sum(len(p.ee) for p in rec.pushes)
+    t_all = [int(p.ee.t_ns[0]) for p in rec.pushes] + [int(p.ee.t_ns[-1]) for p in rec.pushes]
+    span_s = (max(t_all) - min(t_all)) / 1e9 if t_all else 0.0
+    ee_span_s = sum((int(p.ee.t_ns[-1]) - int(p.ee.t_ns[0])) / 1e9 for p in rec.pushes)
+    chans = {}
+    for topic, n in sorted(counts.items()):
+        entry = {"messages": n, "schema": channels.SCHEMAS[topic].DESCRIPTOR.full_name
+                 if topic in channels.SCHEMAS else "unknown"}
+        entry["rate_hz"] = n / span_s if span_s > 0 else None
+        chans[topic] = entry
+    if channels.EE_STATE in chans:
+        chans[channels.EE_STATE]["samples"] = samples
+        chans[channels.EE_STATE]["sample_rate_hz"] = (samples - len(rec.pushes)) / ee_span_s if ee_span_s else None
+    if channels.SIM_OBJECT in chans:
+        chans[channels.SIM_OBJECT]["samples"] = sum(len(p.truth) for p in rec.pushes if p.truth is not None)
+    integrity = asdict(rec.integrity)
+    integrity["incomplete_push_ids"] = list(rec.integrity.incomplete_push_ids)
+    integrity["problems"] = list(rec.integrity.problems)
+    return {
+        "path": str(path), "kind": "recording",
+        "session": {"robot_model": rec.session.robot_model, "controller": rec.session.controller,
+                    "source": rec.session.source.value, "sample_rate_hz": rec.session.sample_rate_hz,
+                    "format_version": rec.session.format_version,
+                    "software_version": rec.session.software_version, "lab": rec.session.lab},
+        "channels": chans, "time_span_s": span_s, "pushes": len(rec.pushes),
+        "failed_pushes": sum(1 for p in rec.pushes if p.status is not None and p.status.value == "failed"),
+        "push_list": [{"push_id": p.header.push_id, "object": p.header.object_id, "surface": p.header.surface_id,
+                       "samples": len(p.ee), "status": p.status.value if p.status else None,
+                       "failure_reason": p.failure_reason, "quality_flags": list(p.quality_flags), **_labels(p)}
+                      for p in rec.pushes],
+        "integrity": integrity,
+    }
