@@ -4,11 +4,12 @@ Importing this package loads neither torch, MuJoCo nor Rerun; those load in the 
 """
 from phypush_data.errors import (ChecksumError, DatasetError, EmptyPushError, ForeignSchemaError, InputError,
                                  NotMcapError, PhyPushError, RecordingError, VersionError)
+from phypush_data.dataset import Dataset, describe, merge, open_dataset
 from phypush_data.recording import Recorder, Recording, iter_pushes, read_recording
 from phypush_data.version import __version__
 
 __all__ = [
-    "ChecksumError", "DatasetError", "EmptyPushError", "ForeignSchemaError", "InputError", "NotMcapError",
+    "ChecksumError", "Dataset", "DatasetError", "EmptyPushError", "ForeignSchemaError", "InputError", "NotMcapError",
     "PhyPushError", "Recorder", "RecordingError", "Recording", "VersionError", "__version__", "iter_pushes",
-    "read_recording",
+    "read_recording", "describe", "merge", "open_dataset",
 ]

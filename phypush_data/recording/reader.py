@@ -14,8 +14,9 @@ from typing import Iterator
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from zstandard import ZstdError
 
 from phypush_data.errors import ForeignSchemaError, NotMcapError, RecordingError
@@ -201,8 +202,18 @@ def _indexed_messages(f, scan: _Scan, check_crcs: bool) -> Iterator[Message] | N
     scan.schemas.update(summary.schemas)
     for channel in summary.channels.values():
         scan.check_channel(channel)
-    wanted = [t for t in scan.topics.values() if t != channels.TF]
-    return (m for _, _, m in reader.iter_messages(topics=wanted, log_time_order=False))
+    return _chunk_messages(f, sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset), check_crcs)
+
+
+def _chunk_messages(f, chunk_indexes, check_crcs: bool) -> Iterator[Message]:
+    """Messages chunk by chunk in file order (the order pushes were written), one chunk in memory.
+    mcap's iter_messages either queues the whole file (file order) or re-sorts by log time."""
+    for index in chunk_indexes:
+        f.seek(index.chunk_start_offset + 1 + 8)  # skip the record's opcode and length
+        chunk = Chunk.read(ReadDataStream(f))
+        for record in breakup_chunk(chunk, validate_crc=check_crcs):
+            if isinstance(record, Message):
+                yield record
 
 
 def _streamed_messages(f, scan: _Scan) -> Iterator[Message]:

@@ -162,7 +162,7 @@ class Recorder:
             channel_id = self._mcap.register_channel(topic, MessageEncoding.Protobuf, schema_id)
             self._channel_ids[topic] = channel_id
         t = int(t_ns)
-        self._mcap.add_message(channel_id, log_time=t, data=message.SerializeToString(), publish_time=t)
+        self._mcap.add_message(channel_id, log_time=t, data=message.SerializeToString(deterministic=True), publish_time=t)
 
     def _flush(self) -> None:
         self._mcap.flush()  # mcap>=1.6: ends the chunk and flushes the stream

@@ -1,0 +1,299 @@
+"""Convert recordings into a dataset folder: parallel, atomic, idempotent, appendable.
+
+1. Collect the input files; identical files (same bytes) are converted once.
+2. Under the dataset's writer lock, build the new version in a temp folder beside the target:
+   files of an existing version are hard-linked, recordings already in it (same sha256) are
+   skipped, the others are converted by worker processes (``task.run_task``).
+3. Rename part files to ``data/`` and ``windows/chunk-XXX/file-YYY.parquet``, write episodes (domains and
+   splits re-derived), stats, info.json, the card and the manifest; rename the folder into place.
+A killed conversion leaves the previous version (or nothing); the next run cleans up and produces
+the same bytes as an uninterrupted run.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import polars as pl
+
+from phypush_data.convert.config import ConvertConfig
+from phypush_data.convert.tables import episodes_table, windows_schema
+from phypush_data.convert.task import PARTS_DIR, SourceReport, Task, TaskResult, run_task
+from phypush_data.dataset import stats
+from phypush_data.dataset.assembly import SAMPLE_STATS, Parts, finish, summarize_files
+from phypush_data.dataset.dataset import Dataset, open_dataset
+from phypush_data.dataset.format import INFO_PATH, SAMPLES_DIR, WINDOWS_DIR, chunk_path
+from phypush_data.dataset.manifest import read_manifest, sha256_file
+from phypush_data.dataset.staging import link_or_copy, locked, staged
+from phypush_data.errors import DatasetError, InputError
+
+RECORDING_SUFFIX = ".mcap"
+Progress = Callable[[int], None]  # called with the input bytes just finished
+
+
+@dataclass
+class ConvertReport:
+    out: Path
+    content_id: str
+    sources: list[SourceReport]
+    added_episodes: int
+    added_windows: int
+    invalid: list[tuple[str, str]]  # (episode_id, reason) of new pushes without a window
+    counts: dict[str, Any]
+    bytes_in: int
+    samples_added: int
+    seconds: float
+    workers: int
+    warnings: list[str] = field(default_factory=list)
+    cpu_s: float = 0.0  # CPU time of all workers plus the main process
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"out": str(self.out), "content_id": self.content_id, "added_episodes": self.added_episodes,
+                "added_windows": self.added_windows, "samples_added": self.samples_added,
+                "invalid": [{"episode_id": e, "reason": r} for e, r in self.invalid],
+                "sources": [{"path": s.path, "status": s.status, "reason": s.reason, "n_pushes": s.n_pushes,
+                             "problems": list(s.problems)} for s in self.sources],
+                "counts": self.counts, "bytes_in": self.bytes_in, "seconds": round(self.seconds, 3),
+                "cpu_s": round(self.cpu_s, 3), "workers": self.workers, "warnings": self.warnings}
+
+
+def collect_inputs(inputs: Iterable[str | Path]) -> list[Path]:
+    """Files as given, folders expanded to their ``*.mcap`` files (recursively, sorted)."""
+    out: list[Path] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(p for p in path.rglob(f"*{RECORDING_SUFFIX}") if p.is_file())
+            if not found:
+                raise InputError(f"no {RECORDING_SUFFIX} files in this folder", path=path)
+            out.extend(found)
+        elif path.exists():
+            out.append(path)
+        else:
+            raise InputError("no such file or folder", path=path)
+    seen: set[Path] = set()
+    unique = []
+    for p in out:
+        key = p.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(p)
+    return unique
+
+
+def _drop_duplicates(paths: list[Path]) -> tuple[list[Path], list[SourceReport]]:
+    """Identical files are converted once (only same-size files are hashed here)."""
+    by_size: dict[int, list[Path]] = {}
+    for p in paths:
+        by_size.setdefault(p.stat().st_size, []).append(p)
+    first_of: dict[str, Path] = {}
+    dropped: set[Path] = set()
+    reports = []
+    for group in by_size.values():
+        if len(group) < 2:
+            continue
+        for p in group:
+            digest = sha256_file(p)
+            if digest in first_of:
+                dropped.add(p)
+                reports.append(SourceReport(path=str(p), name=p.name, sha256=digest, status="duplicate",
+                                            reason=f"same bytes as {first_of[digest]}"))
+            else:
+                first_of[digest] = p
+    return [p for p in paths if p not in dropped], reports
+
+
+def _pack(paths: list[Path], task_bytes: int) -> list[list[Path]]:
+    """Consecutive recordings packed into tasks of about ``task_bytes`` (independent of cores,
+    so the output does not depend on the machine)."""
+    tasks: list[list[Path]] = []
+    current: list[Path] = []
+    size = 0
+    for p in paths:
+        current.append(p)
+        size += p.stat().st_size
+        if size >= task_bytes:
+            tasks.append(current)
+            current, size = [], 0
+    if current:
+        tasks.append(current)
+    return tasks
+
+
+def resolve_config(out: str | Path, base: ConvertConfig | None = None) -> ConvertConfig:
+    """The existing dataset's settings when appending, else ``base`` or the defaults."""
+    if base is not None:
+        return base
+    root = Path(out)
+    if (root / INFO_PATH).is_file():
+        return ConvertConfig.from_info(open_dataset(root).info, path=root / INFO_PATH)
+    return ConvertConfig()
+
+
+def _run_tasks(tasks: list[Task], workers: int, progress: Progress | None) -> list[TaskResult]:
+    results: list[TaskResult] = []
+    if workers <= 1 or len(tasks) <= 1:
+        for t in tasks:
+            results.append(run_task(t))
+            if progress:
+                progress(results[-1].bytes_in)
+        return results
+    ctx = get_context("forkserver")  # clean workers even when the caller has threads (polars, torch)
+    ctx.set_forkserver_preload(["phypush_data.convert.task", "phypush_data.recording"])  # import once
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+        futures = [pool.submit(run_task, t) for t in tasks]
+        try:
+            for fut in as_completed(futures):
+                r = fut.result()
+                results.append(r)
+                if progress:
+                    progress(r.bytes_in)
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return sorted(results, key=lambda r: r.index)
+
+
+def _carry_over(existing: Dataset, staging: Path) -> dict[str, str]:
+    """Hard-link the existing data and window files; return their manifest checksums."""
+    old = read_manifest(existing.path)
+    known = {}
+    for rel in [*existing.info["tables"]["samples"]["files"], *existing.info["tables"]["windows"]["files"]]:
+        link_or_copy(existing.path / rel, staging / rel)
+        if rel in old:
+            known[rel] = old[rel]
+    return known
+
+
+def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertConfig | None = None,
+            workers: int | None = None, name: str | None = None, license: str | None = None,
+            progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> ConvertReport:
+    """Convert recordings (files or folders) into the dataset at ``out`` (created or appended to)."""
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    paths = collect_inputs(inputs)
+    if not paths:
+        raise InputError("no recordings given")
+    paths, dup_reports = _drop_duplicates(paths)
+    workers = workers or os.cpu_count() or 1
+    with locked(out) as target:
+        existing = open_dataset(target) if (target / INFO_PATH).is_file() else None
+        cfg = resolve_config(target, config)
+        if existing is not None:
+            old_cfg = ConvertConfig.from_info(existing.info, path=target / INFO_PATH)
+            if cfg.layout_key() != old_cfg.layout_key():
+                raise DatasetError("window or mask settings differ from the existing dataset's",
+                                   path=target, hint="convert into a new --out folder, or use the same "
+                                                     "--window/--pre-contact/smoothing as meta/info.json")
+        known_sha = frozenset(s["sha256"] for s in existing.info.get("sources", [])) if existing else frozenset()
+        if on_total:
+            on_total(sum(p.stat().st_size for p in paths))
+        with staged(target) as stage:
+            staging = stage.path
+            known_sums = _carry_over(existing, staging) if existing else {}
+            (staging / PARTS_DIR).mkdir()
+            tasks = [Task(i, tuple(str(p) for p in group), str(staging), cfg, known_sha)
+                     for i, group in enumerate(_pack(paths, cfg.task_bytes))]
+            results = _run_tasks(tasks, workers, progress)
+            if existing is not None and _unchanged(existing, results, cfg, name, license):
+                stage.cancel()  # nothing new: keep the existing bytes (idempotent rerun)
+                report = _unchanged_report(existing, results, dup_reports)
+            else:
+                report = _assemble(staging, existing, results, cfg, known_sums, name, license, dup_reports)
+    report.out, report.seconds, report.workers = Path(out), time.perf_counter() - t0, min(workers, len(tasks))
+    report.cpu_s = time.process_time() - cpu0 + (0.0 if workers <= 1 or len(tasks) <= 1 else
+                                                  sum(r.cpu_s for r in results))
+    return report
+
+
+def _unchanged(existing: Dataset, results: list[TaskResult], cfg: ConvertConfig, name: str | None,
+               license: str | None) -> bool:
+    info = existing.info
+    return (not any(r.episodes for r in results) and cfg.splits.to_dict() == info.get("splits")
+            and (name is None or name == info.get("name")) and (license is None or license == info.get("license")))
+
+
+def _unchanged_report(existing: Dataset, results: list[TaskResult], dup_reports: list[SourceReport]) -> ConvertReport:
+    sources = dup_reports + [s for r in results for s in r.sources]
+    warnings = [f"{s.path}: skipped: {s.reason}" for s in sources if s.status == "skipped"]
+    return ConvertReport(out=Path(), content_id=existing.content_id, sources=sources, added_episodes=0,
+                         added_windows=0, invalid=[], counts=existing.info["counts"],
+                         bytes_in=sum(r.bytes_in for r in results), samples_added=0, seconds=0.0, workers=0,
+                         warnings=warnings)
+
+
+def _assemble(staging: Path, existing: Dataset | None, results: list[TaskResult], cfg: ConvertConfig,
+              known_sums: dict[str, str], name: str | None, license: str | None,
+              dup_reports: list[SourceReport]) -> ConvertReport:
+    old_samples = list(existing.info["tables"]["samples"]["files"]) if existing else []
+    old_windows = list(existing.info["tables"]["windows"]["files"]) if existing else []
+    samples_files = list(old_samples)
+    rows: list[dict] = []
+    placement: dict[str, list] = {"data_file": [], "data_row_group": []}
+    for r in results:
+        names = []
+        for part in r.parts:
+            rel = chunk_path(SAMPLES_DIR, len(samples_files))
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staging / part, staging / rel)
+            samples_files.append(rel)
+            names.append(rel)
+        for ep in r.episodes:
+            rows.append(ep)
+            placement["data_file"].append(names[ep.pop("part")])
+            placement["data_row_group"].append(ep.pop("data_row_group"))
+    windows_files = list(old_windows)
+    for r in results:
+        if r.windows_part is not None:
+            rel = chunk_path(WINDOWS_DIR, len(windows_files))
+            (staging / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staging / r.windows_part, staging / rel)
+            windows_files.append(rel)
+    (staging / PARTS_DIR).rmdir()
+    new_eps = pl.from_arrow(episodes_table(rows, placement)) if rows else None
+    old_eps = existing.episodes().collect() if existing else None
+    frames = [f for f in (old_eps, new_eps) if f is not None]
+    episodes = pl.concat(frames, how="diagonal_relaxed") if frames else pl.from_arrow(
+        episodes_table([], {"data_file": [], "data_row_group": []}))
+    win_cols = [f.name for f in windows_schema(cfg.window_length) if f.name != "episode_id"]
+    sample_parts = [summarize_files(existing.path, old_samples, list(SAMPLE_STATS))] if existing else []
+    window_parts = [summarize_files(existing.path, old_windows, win_cols)] if existing else []
+    sample_parts += [r.summaries for r in results]
+    window_parts += [r.window_summaries for r in results]
+    sources = list(existing.info.get("sources", [])) if existing else []
+    converted = [s for r in results for s in r.sources if s.status == "converted"]
+    sources += [s.info_entry() for s in converted]
+    n_samples_added = sum(r.n_samples for r in results)
+    n_samples = (existing.info["counts"]["samples"] if existing else 0) + n_samples_added
+    parts = Parts(samples_files=samples_files, windows_files=windows_files, sources=sources,
+                  sample_summaries=stats.merge_all(sample_parts), window_summaries=stats.merge_all(window_parts),
+                  n_samples=n_samples, settings=cfg.layout_key(), known_checksums=known_sums,
+                  history=list(existing.info.get("history", [])) if existing else [])
+    info_name = name if name is not None else (existing.info.get("name") if existing else staging_name(staging))
+    info_license = license if license is not None else (existing.info.get("license") if existing else "unspecified")
+    operation = {"operation": "convert", "added_recordings": len(converted), "added_episodes": len(rows)}
+    content_id = finish(staging, episodes, parts, rules=cfg.splits, name=info_name, license=info_license,
+                        operation=operation)
+    counts = open_counts(staging)
+    invalid = [(r["episode_id"], r["invalid_reason"]) for r in rows if not r["valid"]]
+    sources_all = dup_reports + [s for r in results for s in r.sources]
+    warnings = [f"{s.path}: salvaged: {p}" for s in sources_all for p in s.problems]
+    warnings += [f"{s.path}: skipped: {s.reason}" for s in sources_all if s.status == "skipped"]
+    return ConvertReport(out=Path(), content_id=content_id, sources=sources_all, added_episodes=len(rows),
+                         added_windows=sum(1 for r in rows if r["valid"]), invalid=invalid, counts=counts,
+                         bytes_in=sum(r.bytes_in for r in results), samples_added=n_samples_added, seconds=0.0,
+                         workers=0, warnings=warnings)
+
+
+def staging_name(staging: Path) -> str:
+    """The dataset's default name: the target folder's name (the staging folder is ``.NAME.tmp-*``)."""
+    return staging.name[1:].split(".tmp-")[0]
+
+
+def open_counts(root: Path) -> dict[str, Any]:
+    return json.loads((root / INFO_PATH).read_text(encoding="utf-8"))["counts"]

@@ -1,0 +1,247 @@
+"""Simulated pushes: (seed, push id) → labels → run → bin-averaged signals → failure flags.
+
+A batch of pushes runs as one ``mujoco.batch.Batch`` (one simulation per push, stepped on a thread
+pool; bit-identical at any thread count). Python runs only the 100 Hz controller, vectorised over
+the batch, and the per-sample bookkeeping. Inside each 10 ms sample period the physics steps are
+recorded and averaged (``signals.py``), because point samples alias the 1-3 ms impact impulse and
+the free cube's contact chatter (facts §3).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from phypush_data.errors import InputError
+from phypush_data.sim import signals
+from phypush_data.sim.controller import CartesianGains, joint_velocity_command
+from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene, SceneKind, load_scene
+from phypush_data.sim.signals import SimulatedPush
+
+SAMPLE_PERIOD_S = 0.01  # 100 Hz, the real robot's logging and command rate
+SAMPLE_PERIOD_NS = 10_000_000
+PUSH_SPACING_S = 1.0  # idle time between successive pushes on a recording's clock
+WINDOW_SAMPLES = 60
+WINDOW_PRE_CONTACT = 3
+# Samples a push must run past the nominal contact: the window (contact − 3 … contact + 57) plus
+# room for the contact search (± 10) and a margin.
+_SAMPLES_AFTER_CONTACT = WINDOW_SAMPLES - WINDOW_PRE_CONTACT + 13
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """Everything that decides a simulated push except its (seed, push id)."""
+
+    scene: SceneKind = SceneKind.PANDA
+    contact: ContactMode = ContactMode.CONTACT
+    speed_mps: float = 0.08
+    # None: just long enough for the window after the nominal contact plus margin (1.08 s at
+    # 0.08 m/s: contact at 0.375 s, sample 38; the window ends at sample 95)
+    duration_s: float | None = None
+    mass_range_kg: tuple[float, float] = (0.2, 3.0)
+    mu_range: tuple[float, float] = (0.15, 0.7)
+    # Shift the cube along the push axis by U[0, speed · 10 ms) so the contact falls at a random
+    # phase of the 100 Hz sampling clock, as on the real robot.
+    phase_jitter: bool = True
+    pusher_mu: float | None = None  # None: the pad friction of the MJCF (0.15)
+    gains: CartesianGains = field(default_factory=CartesianGains)
+    tip_angle_deg: float = 10.0  # cube tilt that counts as tipping over
+
+    def __post_init__(self) -> None:
+        for name in ("mass_range_kg", "mu_range"):
+            lo, hi = getattr(self, name)
+            if not (0 < lo <= hi) or not np.isfinite(hi):
+                raise InputError(f"{name} must be two positive numbers A <= B, got {lo} {hi}")
+            object.__setattr__(self, name, (float(lo), float(hi)))
+        if not 0 < self.speed_mps <= 0.5:
+            raise InputError(f"speed must be in (0, 0.5] m/s, got {self.speed_mps}")
+        if self.duration_s is None:
+            object.__setattr__(self, "duration_s", auto_duration_s(load_scene(self.scene, self.contact), self.speed_mps))
+        if self.duration_s <= 0:
+            raise InputError(f"duration must be positive, got {self.duration_s} s")
+        if self.pusher_mu is not None and self.pusher_mu < 0:
+            raise InputError(f"pusher friction must be >= 0, got {self.pusher_mu}")
+
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.duration_s / SAMPLE_PERIOD_S))
+
+    @property
+    def push_spacing_ns(self) -> int:
+        return int(round((self.n_samples * SAMPLE_PERIOD_S + PUSH_SPACING_S) * 1e9))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.update(scene=self.scene.value, contact=self.contact.value,
+                 mass_range_kg=list(self.mass_range_kg), mu_range=list(self.mu_range),
+                 gains=self.gains.to_dict())
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PushConfig:
+        d = dict(d)
+        d["scene"], d["contact"] = SceneKind(d["scene"]), ContactMode(d["contact"])
+        d["mass_range_kg"], d["mu_range"] = tuple(d["mass_range_kg"]), tuple(d["mu_range"])
+        d["gains"] = CartesianGains(**d["gains"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class PushParams:
+    """What varies between pushes: a pure function of (seed, push id) via ``sample_push_params``."""
+
+    push_id: int
+    mass_kg: float
+    mu: float
+    cube_offset_m: float = 0.0  # along the push axis
+
+
+def sample_push_params(config: PushConfig, seed: int, push_id: int) -> PushParams:
+    """Labels of push ``push_id``: a fresh generator from SeedSequence([seed, push_id])."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(push_id)]))
+    mass = float(rng.uniform(*config.mass_range_kg))
+    mu = float(rng.uniform(*config.mu_range))
+    offset = float(rng.uniform(0.0, config.speed_mps * SAMPLE_PERIOD_S)) if config.phase_jitter else 0.0
+    return PushParams(push_id=int(push_id), mass_kg=mass, mu=mu, cube_offset_m=offset)
+
+
+def nominal_contact_s(scene: Scene, speed_mps: float) -> float:
+    """Time from the push start until the pad reaches the cube face at ``speed_mps``."""
+    axis = int(np.argmax(np.abs(PUSH_DIRECTION)))
+    pad_half_m = float(scene.model.geom_size[scene.pusher_geom][1])
+    gap_m = (scene.cube_start_m[axis] - scene.cube_half_size_m[axis]) - (scene.ee_start_m[axis] + pad_half_m)
+    return gap_m / speed_mps
+
+
+def _samples_needed(scene: Scene, speed_mps: float) -> int:
+    return int(np.ceil(nominal_contact_s(scene, speed_mps) / SAMPLE_PERIOD_S - 1e-9)) + _SAMPLES_AFTER_CONTACT
+
+
+def auto_duration_s(scene: Scene, speed_mps: float) -> float:
+    """The shortest push that fits the window after the nominal contact, plus margin."""
+    return round(_samples_needed(scene, speed_mps) * SAMPLE_PERIOD_S, 6)
+
+
+def check_duration(scene: Scene, config: PushConfig) -> None:
+    needed = _samples_needed(scene, config.speed_mps)
+    if config.n_samples < needed:
+        raise InputError(
+            f"a {config.duration_s} s push at {config.speed_mps} m/s ends before the 60-sample "
+            f"window after contact", hint=f"use a duration of at least {needed * SAMPLE_PERIOD_S:.2f} s")
+
+
+@dataclass
+class _Rollout:
+    """Raw per-sample arrays of a batch; sample j closes sample period j (bin j)."""
+
+    q: np.ndarray  # (n, S, J) robot joints at sample instants
+    qd: np.ndarray
+    ee_p: np.ndarray  # (n, S, 3)
+    ee_rot: np.ndarray  # (n, S, 3, 3)
+    ee_twist: np.ndarray  # (n, S, 6) measured J·q̇
+    cmd_twist: np.ndarray  # (n, S, 6) sent at the sample instant
+    cube_qpos: np.ndarray  # (n, S + 1, nq_cube) at instants 0 … S
+    cube_qvel: np.ndarray  # (n, S + 1, nv_cube)
+    push_force: np.ndarray  # (n, S, 3) period means, on the cube
+    table_force: np.ndarray  # (n, S, 3) period means (contact mode), on the cube
+    cube_qfrc: np.ndarray  # (n, S, 3) period means of the cube dofs' constraint force (planar)
+    touched: np.ndarray  # (n, S) bool: pusher-cube contact in any step of the period
+    unstable: np.ndarray  # (n,) bool
+
+
+def _measure_ee(scene: Scene, q: np.ndarray, qd: np.ndarray):
+    if scene.kinematics is not None:
+        p, rot, jac = scene.kinematics.pose_and_jacobian(q)
+        return p, rot, jac, (jac @ qd[..., None])[..., 0]
+    p = scene.pusher_start_m + q[:, :1] * PUSH_DIRECTION
+    rot = np.broadcast_to(np.eye(3), (len(q), 3, 3))
+    twist = np.concatenate([qd[:, :1] * PUSH_DIRECTION, np.zeros((len(q), 3))], axis=1)
+    return p, rot, None, twist
+
+
+def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread: int) -> _Rollout:
+    n, n_samples = len(params), config.n_samples
+    substeps = int(round(SAMPLE_PERIOD_S / scene.timestep_s))
+    model = scene.model
+    batch = scene.new_batch(n, nthread)
+    scene.apply_labels(batch, np.array([p.mass_kg for p in params]), np.array([p.mu for p in params]),
+                       config.pusher_mu)
+    scene.set_initial_state(batch, config.speed_mps, np.array([p.cube_offset_m for p in params]),
+                            config.gains.damping_m)
+    qpos, qvel, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
+    nq_cube = 7 if scene.mode is ContactMode.CONTACT else 3
+    nv_cube = 6 if scene.mode is ContactMode.CONTACT else 3
+    cq, cd = scene.cube_qpos, scene.cube_dof
+    record = ("sensordata", "qfrc_constraint") if scene.mode is ContactMode.PLANAR else ("sensordata",)
+    out = {"sensordata": np.empty((n, substeps, model.nsensordata))}
+    if scene.mode is ContactMode.PLANAR:
+        out["qfrc_constraint"] = np.empty((n, substeps, model.nv))
+    J = scene.n_robot_joints
+    r = _Rollout(
+        q=np.empty((n, n_samples, J)), qd=np.empty((n, n_samples, J)), ee_p=np.empty((n, n_samples, 3)),
+        ee_rot=np.empty((n, n_samples, 3, 3)), ee_twist=np.empty((n, n_samples, 6)),
+        cmd_twist=np.empty((n, n_samples, 6)), cube_qpos=np.empty((n, n_samples + 1, nq_cube)),
+        cube_qvel=np.empty((n, n_samples + 1, nv_cube)), push_force=np.zeros((n, n_samples, 3)),
+        table_force=np.zeros((n, n_samples, 3)), cube_qfrc=np.zeros((n, n_samples, 3)),
+        touched=np.zeros((n, n_samples), bool), unstable=np.zeros(n, bool))
+    v_push = np.full(n, config.speed_mps)
+    pusher, table = scene.pusher_on_cube, scene.table_on_cube
+    for k in range(n_samples + 1):
+        q, qd = qpos[:, scene.robot_qpos].copy(), qvel[:, scene.robot_dof].copy()
+        r.cube_qpos[:, k], r.cube_qvel[:, k] = qpos[:, cq:cq + nq_cube], qvel[:, cd:cd + nv_cube]
+        p, rot, jac, twist = _measure_ee(scene, q, qd)
+        if jac is not None:
+            cmd, cmd_twist = joint_velocity_command(jac, p, rot, scene.ee_start_m, scene.ee_start_rot,
+                                                    v_push, PUSH_DIRECTION, config.gains)
+        else:  # slider: the servo's set-point is the push speed
+            cmd = v_push[:, None]
+            cmd_twist = np.concatenate([v_push[:, None] * PUSH_DIRECTION, np.zeros((n, 3))], axis=1)
+        if k > 0:  # sample k−1 closes period k−1
+            j = k - 1
+            r.q[:, j], r.qd[:, j], r.ee_p[:, j], r.ee_rot[:, j] = q, qd, p, rot
+            r.ee_twist[:, j], r.cmd_twist[:, j] = twist, cmd_twist
+        if k == n_samples:
+            break
+        # a diverged simulation must not poison the others' numpy: give it a harmless command
+        finite = np.isfinite(cmd).all(axis=1)
+        r.unstable |= ~finite
+        ctrl[:] = np.where(finite[:, None], cmd, 0.0)
+        warnings_before = batch.warning[:, :, 1].sum(axis=1)
+        try:
+            batch.rollout(substeps, record=record, out=out)
+        except mujoco.batch.SimulationError as exc:
+            r.unstable[exc.ids] = True
+        r.unstable |= batch.warning[:, :, 1].sum(axis=1) > warnings_before
+        sensors = out["sensordata"]
+        r.touched[:, k] = (sensors[:, :, pusher.found] > 0).any(axis=1)
+        r.push_force[:, k] = sensors[:, :, pusher.force].mean(axis=1)
+        if table is not None:
+            r.table_force[:, k] = sensors[:, :, table.force].mean(axis=1)
+        else:
+            r.cube_qfrc[:, k] = out["qfrc_constraint"][:, :, cd:cd + 3].mean(axis=1)
+    return r
+
+
+def simulate_pushes(config: PushConfig, params: Sequence[PushParams], *, seed: int | None = None,
+                    nthread: int = 0) -> list[SimulatedPush]:
+    """Run pushes as one batch on ``nthread`` threads (0: all cores); results do not depend on
+    ``nthread`` or on which pushes share the batch."""
+    if not params:
+        return []
+    scene = load_scene(config.scene, config.contact)
+    check_duration(scene, config)
+    rollout = _run(scene, config, params, nthread)
+    return [signals.build_push(scene, config, p, rollout, i, seed=seed,
+                               sample_period_s=SAMPLE_PERIOD_S, sample_period_ns=SAMPLE_PERIOD_NS,
+                               window=(WINDOW_PRE_CONTACT, WINDOW_SAMPLES))
+            for i, p in enumerate(params)]
+
+
+def simulate_push(seed: int, push_id: int, config: PushConfig | None = None) -> SimulatedPush:
+    """Regenerate one push exactly as ``phypush-data record sim --seed seed`` wrote it."""
+    config = config or PushConfig()
+    return simulate_pushes(config, [sample_push_params(config, seed, push_id)], seed=seed, nthread=1)[0]
+
