@@ -1,25 +1,26 @@
-"""Regenerate the sample recordings in this folder (small; used by docs and tests).
+"""Regenerate the sample recordings in this folder (small; used by the README and docs).
 
     python recordings/make_samples.py
 
-sample_sim.mcap: a few simulated Panda pushes (needs the simulator, phypush_data.sim) or, until it
-exists, synthetic pushes from tests/factories.py.
+sample_sim.mcap: 6 simulated Panda pushes (free cube, seed 7), written exactly as
+`phypush-data record sim --n 6 --seed 7` would write its first shard.
 """
 from __future__ import annotations
 
-import sys
+import shutil
+import tempfile
 from pathlib import Path
+
+from phypush_data.sim.generate import GenerateConfig, generate, shard_path
 
 HERE = Path(__file__).resolve().parent
 
 
 def main() -> None:
-    sys.path.insert(0, str(HERE.parent / "tests"))
-    from factories import write_pushes
-
-    out = HERE / "sample_sim.mcap"
-    out.unlink(missing_ok=True)
-    write_pushes(out, 3, samples_per_push=200)
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(tmp, GenerateConfig(n_pushes=6, seed=7), workers=1)
+        out = HERE / "sample_sim.mcap"
+        shutil.copyfile(shard_path(Path(tmp), 0), out)
     print(out)
 
 

@@ -1,0 +1,242 @@
+"""``phypush-model``: train, evaluate and run the PhyPush estimator.
+
+Each subcommand parses its arguments, makes one call into ``phypush_model`` and prints the
+result (``--json`` for machines). Errors of the toolkit become one line on stderr and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from phypush_cli.common import add_command, run_main
+from phypush_data.errors import InputError
+
+PROG = "phypush-model"
+EXAMPLES = """examples:
+  phypush-model train --dataset data/phypush-sim --loss force --recipe fast --out runs/force
+  phypush-model evaluate --dataset data/phypush-sim --run runs/force --baseline morrf --out reports/t1
+  phypush-model estimate --run runs/force window.npy
+run 'phypush-model COMMAND --help' for each command's options and examples."""
+
+TRAIN_EXAMPLES = """
+  phypush-model train --dataset data/phypush-sim --loss force --recipe fast --out runs/force-fast
+  phypush-model train --dataset data/phypush-sim --loss force_acc --recipe paper --out runs/force_acc
+  phypush-model train --dataset data/phypush-sim --loss force --targets mass --recipe fast --out runs/mass-only
+  phypush-model train --dataset data/phypush-sim --loss force --friction-force from_label --out runs/force-published
+
+recipes:
+  paper  the published schedule: batch 64, OneCycle peak LR 3e-4, 1000 epochs, dropout 0.1
+         (about 9 h on 2 CPU cores)
+  fast   CPU budget (about 30 min on 2 cores for ~11k training windows): 80 epochs, batch 256,
+         peak LR 6e-4 (sqrt-scaled), no training-time dropout, joint-term annealing scaled to
+         the epochs (from epoch 24 over 48)
+
+Running the same command again resumes from RUN/last.pt (a finished run is left as it is)."""
+
+EVALUATE_EXAMPLES = """
+  phypush-model evaluate --dataset data/phypush-sim --run runs/data --run runs/force \\
+      --baseline morrf --baseline analytic --baseline mean --baseline range --out reports/table1
+  phypush-model evaluate --dataset data/phypush-sim --run runs/force --run runs/mass-only \\
+      --run runs/mu-only --out reports/table2
+
+Writes REPORT/report.json, REPORT/report.md (Table I NRMSE(std) with the fixed 2.8 kg / 0.55
+ranges, biases, Table II when single-property runs are given, Table III physics-law R²,
+per-mass-bin errors) and one predicted-vs-true scatter PNG per model. MORRF uses privileged
+inputs (push force, object velocity) and 'range' is an oracle: the tables mark both."""
+
+ESTIMATE_EXAMPLES = """
+  phypush-model estimate --run runs/force window.npy            # one 60-sample window (m/s)
+  phypush-model estimate --run runs/force trace.csv --smoothing 3   # a full real-robot push
+  phypush-model estimate --run runs/force session.mcap --json   # every push of a recording
+  phypush-model estimate --run runs/force data/phypush-sim --split test --json
+
+INPUT is a dataset folder, an MCAP recording, or a .npy/.csv/.txt file of EE velocities along
+the push axis at 100 Hz (exactly 60 samples = a model window; more = a full push, cut with
+the converter's contact rule)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__, epilog=EXAMPLES,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(title="commands", metavar="COMMAND")
+
+    t = add_command(sub, "train", help="train a model on a dataset (resumable)",
+                    description="Train the estimator on the seen-domain train split; validate on val.",
+                    examples=TRAIN_EXAMPLES)
+    t.add_argument("--dataset", required=True, help="dataset folder")
+    t.add_argument("--loss", required=True, choices=["data", "force", "force_joint", "force_acc"])
+    t.add_argument("--recipe", default="paper", choices=["paper", "fast"])
+    t.add_argument("--epochs", type=int, help="override the recipe's epochs (annealing scales)")
+    t.add_argument("--batch", type=int, help="override the batch size (peak LR scales by sqrt)")
+    t.add_argument("--seed", type=int, default=42)
+    t.add_argument("--targets", default="both", choices=["both", "mass", "mu"],
+                   help="single-property ablation models: mass or mu")
+    t.add_argument("--friction-force", default="recorded", choices=["recorded", "from_label"],
+                   help="friction force of the Coulomb terms: the simulator's measurement, or "
+                        "mu_true*|F_norm| as in the published code")
+    t.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda")
+    t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    t.add_argument("--out", required=True, help="run folder")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--json", action="store_true", help="print the result as JSON")
+    t.set_defaults(func=_cmd_train)
+
+    e = add_command(sub, "evaluate", help="score runs and baselines on the same windows",
+                    description="Evaluate runs and baselines on the test and OOD domains.",
+                    examples=EVALUATE_EXAMPLES)
+    e.add_argument("--dataset", required=True, help="dataset folder")
+    e.add_argument("--run", action="append", default=[], help="run folder (repeatable)")
+    e.add_argument("--baseline", action="append", default=[],
+                   choices=["morrf", "analytic", "mean", "range"], help="baseline (repeatable)")
+    e.add_argument("--out", required=True, help="report folder")
+    e.add_argument("--no-plots", action="store_true", help="skip the scatter PNGs")
+    e.add_argument("--json", action="store_true", help="print report.json's models block")
+    e.set_defaults(func=_cmd_evaluate)
+
+    s = add_command(sub, "estimate", help="estimate mass and friction of pushes",
+                    description="Estimate (m, mu) from the EE velocity of one or more pushes.",
+                    examples=ESTIMATE_EXAMPLES)
+    s.add_argument("--run", required=True, help="run folder or checkpoint file")
+    s.add_argument("input", metavar="RECORDING_OR_DATASET", help="dataset, .mcap, .npy, .csv or .txt")
+    s.add_argument("--which", default="best", choices=["best", "final"], help="weights of the run")
+    s.add_argument("--smoothing", type=int, default=None,
+                   help="trailing-mean samples for a raw trace (default: 3 for real recordings, else 1)")
+    s.add_argument("--split", help="dataset input: only this split")
+    s.add_argument("--domain", help="dataset input: only this domain")
+    s.add_argument("--json", action="store_true", help="print JSON")
+    s.set_defaults(func=_cmd_estimate)
+
+    try:  # the end-to-end pipeline command, when this checkout has it
+        pipeline = importlib.import_module("phypush_cli.pipeline")
+    except ModuleNotFoundError as exc:
+        if exc.name != "phypush_cli.pipeline":
+            raise
+    else:
+        pipeline.register(sub)
+    return p
+
+
+def _fmt(x: Any, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def _cmd_train(a: argparse.Namespace) -> int:
+    from phypush_model.config import LossConfig
+    from phypush_model.train import train
+
+    result = train(a.dataset, a.loss, out=a.out, recipe_name=a.recipe, targets=a.targets,
+                   progress=not a.no_progress, loss_config=LossConfig(friction_force=a.friction_force),
+                   train_config=_train_config(a))
+    summary = {"run_dir": str(result.run_dir), "epochs_done": result.epochs_done,
+               "finished": result.finished, "best_epoch": result.best_epoch,
+               "best_val": result.best_val, "resumed_from_epoch": result.resumed_from_epoch,
+               "wall_s": round(result.wall_s, 1)}
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        v = result.best_val
+        print(f"{result.run_dir}: {result.epochs_done} epochs, best epoch {result.best_epoch}: "
+              f"val NRMSE mass {_fmt(v.get('val_nrmse_mass'))}, mu {_fmt(v.get('val_nrmse_mu'))} "
+              f"({result.wall_s:.0f} s)")
+    return 0
+
+
+def _train_config(a: argparse.Namespace):
+    import dataclasses
+
+    from phypush_model.config import recipe
+
+    try:
+        tc = recipe(a.recipe, epochs=a.epochs, batch_size=a.batch, seed=a.seed)
+    except KeyError as exc:
+        raise InputError(str(exc.args[0])) from None
+    return dataclasses.replace(tc, device=a.device, num_threads=a.threads)
+
+
+def _cmd_evaluate(a: argparse.Namespace) -> int:
+    from phypush_model.evaluate import evaluate
+
+    report = evaluate(a.dataset, a.run, a.baseline, out=a.out, plots=not a.no_plots)
+    if a.json:
+        print(json.dumps(report["models"]))
+        return 0
+    print(f"{a.out}/report.md, {a.out}/report.json")
+    for name, cells in report["models"].items():
+        parts = [f"{d} m {_fmt(c['nrmse_mass'])} mu {_fmt(c['nrmse_mu'])}"
+                 for d, c in cells.items() if d in ("test", "ood")]
+        print(f"  {name}: " + "; ".join(parts))
+    return 0
+
+
+def _load_velocity_file(path: Path):
+    import numpy as np
+
+    try:
+        if path.suffix == ".npy":
+            v = np.load(path)
+        else:
+            v = np.loadtxt(path, delimiter="," if path.suffix == ".csv" else None, ndmin=1)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read velocities: {exc}", path=path) from exc
+    if v.ndim == 2 and 1 in v.shape:
+        v = v.ravel()
+    if v.ndim != 1:
+        raise InputError(f"expected one column of velocities, got shape {v.shape}", path=path)
+    return v
+
+
+def _cmd_estimate(a: argparse.Namespace) -> int:
+    from phypush_model import data
+    from phypush_model.estimate import Estimator
+
+    path = Path(a.input)
+    if not path.exists():
+        raise InputError("no such file or folder", path=path)
+    est = Estimator.load(a.run, which=a.which)
+    rows: list[dict[str, Any]] = []
+    if path.is_dir():
+        ws = data.load_windows(path, split=a.split, domain=a.domain, window_len=est.window_len)
+        pm, pmu = est.estimate_windows(ws.batch.velocity_mps.numpy())
+        mass_kg, mu = ws.labels()
+        for i in range(ws.n):  # output rows only; the estimate itself ran in one batch
+            rows.append({"episode_id": ws.episode_id[i], "domain": ws.domain[i], "split": ws.split[i],
+                         "mass_kg": float(pm[i]), "mu": float(pmu[i]),
+                         "true_mass_kg": float(mass_kg[i]), "true_mu": float(mu[i])})
+    elif path.suffix == ".mcap":
+        for trace in data.recording_traces(path):
+            smooth = a.smoothing or (data.REAL_SMOOTHING_SAMPLES if trace["source"] == "real" else 1)
+            e = est.estimate(trace["velocity_mps"], smoothing_samples=smooth,
+                             contact_index=trace["contact_index"])
+            rows.append({"push_id": trace["push_id"], **e.to_dict(),
+                         "true_mass_kg": trace["mass_kg"], "true_mu": trace["mu"]})
+    else:
+        e = est.estimate(_load_velocity_file(path), smoothing_samples=a.smoothing or 1)
+        rows.append({"input": str(path), **e.to_dict()})
+    rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in rows]
+    if a.json:
+        print(json.dumps(rows if len(rows) != 1 or path.is_dir() else rows[0]))
+        return 0
+    for r in rows:
+        key = r.get("episode_id", r.get("push_id", r.get("input")))
+        truth = ""
+        if r.get("true_mass_kg") is not None:
+            truth = f"  (true {_fmt(r['true_mass_kg'])} kg, mu {_fmt(r.get('true_mu'))})"
+        print(f"{key}: mass {_fmt(r['mass_kg'])} kg, mu {_fmt(r['mu'])}{truth}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    # Busy shared CPUs: OpenMP threads spinning while they wait for a descheduled sibling made
+    # 2-thread training ~7x slower in our measurements; passive waiting costs nothing when idle.
+    # (Read when torch loads, so it only takes effect if torch is not imported yet.)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    return run_main(PROG, build_parser(), None if argv is None else list(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

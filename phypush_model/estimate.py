@@ -1,0 +1,92 @@
+"""Estimator API for a robot program: load a run once, estimate (m, mu) from a push's EE velocity.
+
+>>> est = Estimator.load("runs/force")            # best.pt of the run, CPU, fused eval path
+>>> e = est.estimate(window_60)                    # a 60-sample window at 100 Hz, m/s
+>>> e.mass_kg, e.mu
+>>> e = est.estimate(full_trace, smoothing_samples=3)   # a whole push (real robot: 3-sample mean)
+
+A full trace is cut with the dataset converter's rule (``phypush_data.convert``: contact at
+the most negative acceleration, window from 3 samples before it), so inference sees the
+windows training saw. Inference runs under ``torch.inference_mode`` on the hand-fused path
+of ``phypush_model.fused`` (identical outputs, a fraction of the eager latency) with one
+intra-op thread by default, which is fastest for a single push.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from phypush_data.errors import InputError
+from phypush_model.checkpoint import load_model
+from phypush_model.data import window_from_trace
+from phypush_model.fused import FusedEstimator
+
+
+@dataclass(frozen=True)
+class Estimate:
+    mass_kg: float  # NaN when the run estimates only mu
+    mu: float  # NaN when the run estimates only mass
+    window_start: int  # first sample of the window inside the given trace (0 for a window)
+    window_mps: np.ndarray  # (60,) the model input
+    attn_mass: np.ndarray  # (60,) pooling weights of the mass stream
+    attn_mu: np.ndarray  # (60,) pooling weights of the friction stream
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        return {"mass_kg": num(self.mass_kg), "mu": num(self.mu), "window_start": self.window_start}
+
+
+class Estimator:
+    """A trained run, ready for single-push inference on the CPU."""
+
+    def __init__(self, model: torch.nn.Module, meta: dict[str, Any], *, fused: bool = True,
+                 num_threads: int | None = 1):
+        self.meta = meta
+        self.window_len = int(model.cfg.window_len)
+        self.model = FusedEstimator(model) if fused else model.eval()
+        if num_threads is not None:
+            torch.set_num_threads(num_threads)
+
+    @classmethod
+    def load(cls, run: str | Path, *, which: str = "best", fused: bool = True,
+             num_threads: int | None = 1) -> Estimator:
+        """Load ``best.pt`` (or ``final.pt``) from a run folder, or a checkpoint file."""
+        model, meta = load_model(run, which=which, device="cpu")
+        return cls(model, meta, fused=fused, num_threads=num_threads)
+
+    @property
+    def targets(self) -> str:
+        return str(self.meta["model_config"].get("targets", "both"))
+
+    def estimate_windows(self, windows_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mass_kg, mu) for N windows (N, 60) at once."""
+        w = np.array(windows_mps, dtype=np.float32)  # a writable copy for torch
+        if w.ndim != 2 or w.shape[1] != self.window_len or not np.isfinite(w).all():
+            raise InputError(f"windows must be finite with shape (N, {self.window_len}), got {w.shape}")
+        with torch.inference_mode():
+            out = self.model(torch.from_numpy(w))
+        return out.mass_kg.double().numpy(), out.mu.double().numpy()
+
+    def estimate(self, velocity_mps: np.ndarray, *, smoothing_samples: int = 1,
+                 contact_index: int | None = None) -> Estimate:
+        """One push: a 60-sample window or a full velocity trace (m/s, 100 Hz).
+
+        ``smoothing_samples``: trailing moving average applied before inference (3 for real
+        robot logs, as the converter does); ``contact_index`` optionally pins the contact
+        search (a recorded CONTACT sample).
+        """
+        window, start = window_from_trace(velocity_mps, smoothing_samples=smoothing_samples,
+                                          contact_index=contact_index, window_len=self.window_len)
+        x = torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32)).unsqueeze(0)
+        with torch.inference_mode():
+            out = self.model(x)
+        return Estimate(mass_kg=float(out.mass_kg[0]), mu=float(out.mu[0]), window_start=start,
+                        window_mps=window.astype(np.float64),
+                        attn_mass=out.attn_mass[0].double().numpy(),
+                        attn_mu=out.attn_mu[0].double().numpy())

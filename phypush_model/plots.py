@@ -1,0 +1,90 @@
+"""PNG figures of a run and of a report (matplotlib, imported lazily, Agg backend)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DOMAIN_COLOURS = {"test": "tab:blue", "ood_m": "tab:red", "ood_mu": "tab:green",
+                  "ood_m_mu": "tab:purple", "real": "black"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    from phypush_model.checkpoint import temp_path  # atomic like every other run file
+
+    path = Path(path)
+    tmp = temp_path(path.parent, ".png")
+    try:
+        fig.savefig(tmp, dpi=110, format="png")
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def history_plot(history: list[dict[str, Any]], path: Path, *, title: str = "") -> None:
+    """Training/validation loss (log scale) and validation NRMSE per epoch."""
+    plt = _pyplot()
+    fig, (ax_loss, ax_err) = plt.subplots(1, 2, figsize=(10, 3.8))
+    epochs = np.array([h["epoch"] for h in history])
+    ax_loss.plot(epochs, [h["train_loss"] for h in history], label="train")
+    val = [(h["epoch"], h["val_loss"]) for h in history if h.get("val_loss") is not None]
+    if val:
+        ax_loss.plot(*zip(*val), label="val", marker=".")
+    ax_loss.set_yscale("log")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("loss")
+    ax_loss.legend()
+    for key, label in (("val_nrmse_mass", "mass"), ("val_nrmse_mu", "μ")):
+        pts = [(h["epoch"], h[key]) for h in history
+               if h.get(key) is not None and np.isfinite(h[key])]
+        if pts:
+            ax_err.plot(*zip(*pts), label=label, marker=".")
+    ax_err.set_xlabel("epoch")
+    ax_err.set_ylabel("validation NRMSE")
+    if ax_err.lines:
+        ax_err.set_yscale("log")
+        ax_err.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def scatter_plot(name: str, by_domain: dict[str, dict[str, np.ndarray]], path: Path) -> None:
+    """Predicted vs true mass and mu, coloured by domain.
+
+    ``by_domain[d]`` holds arrays ``mass_kg``, ``mu``, ``pred_mass_kg``, ``pred_mu``.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, key, label, lim in ((axes[0], "mass_kg", "mass (kg)", (0.0, 3.2)), (axes[1], "mu", "μ", (0.0, 0.8))):
+        for domain, d in by_domain.items():
+            pred = d["pred_" + key]
+            if not np.isfinite(pred).any():
+                continue
+            ax.scatter(d[key], pred, s=3, alpha=0.35, label=domain,
+                       color=DOMAIN_COLOURS.get(domain, "grey"))
+        ax.plot(lim, lim, color="k", lw=0.8)
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        ax.set_xlabel(f"true {label}")
+        ax.set_ylabel(f"predicted {label}")
+        ax.set_aspect("equal")
+    for ax in axes:
+        if ax.collections:
+            ax.legend(markerscale=4, fontsize=8)
+            break
+    fig.suptitle(name)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
