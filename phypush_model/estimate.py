@@ -31,9 +31,9 @@ class Estimate:
     mass_kg: float  # NaN when the run estimates only mu
     mu: float  # NaN when the run estimates only mass
     window_start: int  # first sample of the window inside the given trace (0 for a window)
-    window_mps: np.ndarray  # (60,) the model input
-    attn_mass: np.ndarray  # (60,) pooling weights of the mass stream
-    attn_mu: np.ndarray  # (60,) pooling weights of the friction stream
+    window_mps: np.ndarray  # (60,) float64, the model input
+    attn_mass: np.ndarray  # (60,) float32 pooling weights of the mass stream
+    attn_mu: np.ndarray  # (60,) float32 pooling weights of the friction stream
 
     def to_dict(self) -> dict[str, Any]:
         def num(x: float) -> float | None:
@@ -83,10 +83,9 @@ class Estimator:
         """
         window, start = window_from_trace(velocity_mps, smoothing_samples=smoothing_samples,
                                           contact_index=contact_index, window_len=self.window_len)
-        x = torch.from_numpy(np.ascontiguousarray(window, dtype=np.float32)).unsqueeze(0)
+        x = torch.from_numpy(window.astype(np.float32)).unsqueeze(0)
         with torch.inference_mode():
             out = self.model(x)
-        return Estimate(mass_kg=float(out.mass_kg[0]), mu=float(out.mu[0]), window_start=start,
-                        window_mps=window.astype(np.float64),
-                        attn_mass=out.attn_mass[0].double().numpy(),
-                        attn_mu=out.attn_mu[0].double().numpy())
+        mass_kg, mu, attn_mass, attn_mu = (t.numpy()[0] for t in out)  # views, no copies
+        return Estimate(mass_kg=float(mass_kg), mu=float(mu), window_start=start, window_mps=window.copy(),
+                        attn_mass=attn_mass.copy(), attn_mu=attn_mu.copy())

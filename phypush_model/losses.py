@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import torch
 
+from phypush_data.errors import InputError
 from phypush_model.batch import WindowBatch
 from phypush_model.config import LOSS_NAMES, LossConfig
 from phypush_model.model import EstimatorOutput
@@ -129,9 +130,9 @@ def compute_loss(name: str, pred: EstimatorOutput, batch: WindowBatch, cfg: Loss
         return LossParts(total, terms)
 
     if not batch.has_forces:
-        raise ValueError(f"loss {name!r} needs the recorded object forces (simulated data)")
+        raise InputError(f"loss {name!r} needs the recorded object forces (simulated data)")
     if name != "force" and not (predicts_mass and predicts_mu):
-        raise ValueError(f"loss {name!r} couples m and mu; a single-property model cannot use it")
+        raise InputError(f"loss {name!r} couples m and mu; a single-property model cannot use it")
     f_fric_n = observed_friction(batch, cfg)
     v_gate = batch.velocity_mps if cfg.fric_mask_signal == "ee" else batch.v_obj_mps
     m_fric = fric_mask(v_gate, cfg.fric_mask_mps)
