@@ -29,7 +29,7 @@ def test_generated_code_is_fresh(tmp_path):
             f"{rel} is stale: run `python schemas/generate.py`")
 
 
-def test_every_field_comment_has_units_or_meaning():
+def test_every_schema_file_starts_with_a_header_comment():
     for proto in (ROOT / "schemas" / "phypush" / "v1").glob("*.proto"):
         text = proto.read_text()
         assert text.startswith("//"), f"{proto.name} needs a header comment naming its channels"
