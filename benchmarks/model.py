@@ -1,9 +1,9 @@
 """Benchmark of the PhyPush model on this machine's CPU; prints one JSON object.
 
-    .venv/bin/python benchmarks/model.py [--rounds 5] [--compile] [--train-windows 11300]
+    .venv/bin/python benchmarks/model.py [--rounds 5] [--compile] [--train-windows 9321]
 
-Training: samples/s of the ``fast`` recipe's step (batch 512, its dropout) against a plain eager
-step of the same model with the ``paper`` recipe (batch 64, dropout 0.1), both the library's
+Training: samples/s of the ``fast`` recipe's step (its batch and dropout, from ``recipe("fast")``)
+against a plain eager step of the same model with the ``paper`` recipe (batch 64, dropout 0.1), both the library's
 ``optimizer_step`` with the ``force`` loss, measured in alternating rounds in the same process
 (the medians are reported, so a busy neighbour hurts both alike). ``--compile`` adds a
 torch.compile'd fast step. Epoch times are for ``--train-windows`` training windows.
@@ -145,8 +145,9 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=5, help="alternating measurement rounds")
     p.add_argument("--seconds", type=float, default=6.0, help="seconds per round and variant")
     p.add_argument("--compile", action="store_true", help="also measure a torch.compile'd fast step")
-    p.add_argument("--train-windows", type=int, default=11_300, help="training windows for epoch times")
-    p.add_argument("--val-windows", type=int, default=1_250, help="validation windows for epoch times")
+    p.add_argument("--train-windows", type=int, default=9_321,
+                   help="training windows for epoch times (the full-size dataset's train split)")
+    p.add_argument("--val-windows", type=int, default=987, help="validation windows for epoch times")
     p.add_argument("--inference-iters", type=int, default=500)
     a = p.parse_args(argv)
     load_before = os.getloadavg()

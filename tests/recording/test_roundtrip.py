@@ -5,8 +5,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
-from factories import PERIOD_NS, header, session
+from factories import PERIOD_NS, ee_samples, header, session
 from phypush_data.recording import Recorder, iter_pushes, read_recording
 from phypush_data.records import (EndEffectorSamples, EventKind, Labels, MassSource, MuSource, ObjectTruthSamples,
                                   PushEvent, PushStatus)
@@ -94,10 +96,33 @@ def test_session_and_header_fields_survive(tmp_path):
     path = tmp_path / "s.mcap"
     with Recorder(path, session()) as rec:
         with rec.push(header(7, mass_kg=2.25, mu=None)) as push:
-            push.add_ee(_slice(__import__("factories").ee_samples(5), 0, None))
+            push.add_ee(_slice(ee_samples(5), 0, None))
             push.add_quality_flag("stale_samples")
     got = read_recording(path)
     assert got.session.settings == {"scene": "synthetic"} and got.session.software_version
     p = got.pushes[0]
     assert p.header == header(7, mass_kg=2.25, mu=None)
     assert p.header.labels.mu is None and p.quality_flags == ("stale_samples",)
+
+
+def _tf_stamps_ns(path) -> list[int]:
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [tf.timestamp.ToNanoseconds() for *_, msg in reader.iter_decoded_messages(topics=["/tf"])
+                for tf in msg.transforms]
+
+
+def test_tf_stride_sets_the_viewer_transforms_and_never_the_pushes(tmp_path):
+    ee = ee_samples(10)
+    got = {}
+    for stride in (0, 1, 4):
+        path = tmp_path / f"tf{stride}.mcap"
+        with Recorder(path, session(), tf_stride=stride) as rec:
+            with rec.push(header(0)) as push:
+                push.add_ee(ee)
+        got[stride] = (_tf_stamps_ns(path), read_recording(path).pushes[0])
+    assert got[0][0] == []  # 0: no /tf channel content at all
+    assert got[1][0] == ee.t_ns.tolist()
+    assert got[4][0] == ee.t_ns[[0, 4, 8]].tolist()  # every 4th sample, from the first
+    for stride in (0, 1, 4):
+        _same(ee, got[stride][1].ee)  # the push data does not depend on the viewer stride
