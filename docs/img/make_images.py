@@ -30,6 +30,7 @@ from phypush_data.records import SessionInfo, Source
 from phypush_data.replay.plots import plot_path, push_figure
 from phypush_data.replay.pushes import Selection, iter_replay_pushes
 from phypush_data.replay.rerun_view import write_rrd
+from phypush_data.sim.generate import write_simulated
 from phypush_data.sim.push import PushConfig, sample_push_params, simulate_pushes
 
 OUT = Path(__file__).resolve().parent
@@ -45,14 +46,7 @@ def record(path: Path, params, config: PushConfig) -> Path:
     with contextlib.chdir(path.parent):  # MuJoCo writes MUJOCO_LOG.TXT into the working folder
         pushes = simulate_pushes(config, params, seed=SEED)
     with Recorder(path, info, overwrite=True) as rec:
-        for push in pushes:
-            with rec.push(push.header, t_start_ns=push.t_start_ns) as w:
-                for event in push.events:
-                    w.add_event(event)
-                w.add_ee(push.ee)
-                w.add_truth(push.truth)
-                if push.failure_reason:
-                    w.fail(push.failure_reason)
+        write_simulated(rec, pushes)
     return path
 
 

@@ -20,7 +20,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import mujoco
 import numpy as np
@@ -169,20 +169,25 @@ def session_info(config: GenerateConfig, shard: int) -> SessionInfo:
         settings=settings)
 
 
+def write_simulated(rec: Recorder, pushes: Iterable[SimulatedPush]) -> None:
+    """Write simulated pushes (events, EE samples, object truth, flags, failure) into ``rec``."""
+    for p in pushes:
+        with rec.push(p.header, t_start_ns=p.t_start_ns) as w:
+            for event in p.events:
+                w.add_event(event)
+            w.add_ee(p.ee)
+            w.add_truth(p.truth)
+            for flag in p.quality_flags:
+                w.add_quality_flag(flag)
+            if p.failure_reason:
+                w.fail(p.failure_reason)
+
+
 def write_shard(path: Path, config: GenerateConfig, shard: int, pushes: list[SimulatedPush]) -> None:
     """Write one shard to a temporary name, then rename it into place."""
     tmp = path.with_name(path.name + ".tmp")
     with Recorder(tmp, session_info(config, shard), overwrite=True) as rec:
-        for p in pushes:
-            with rec.push(p.header, t_start_ns=p.t_start_ns) as w:
-                for event in p.events:
-                    w.add_event(event)
-                w.add_ee(p.ee)
-                w.add_truth(p.truth)
-                for flag in p.quality_flags:
-                    w.add_quality_flag(flag)
-                if p.failure_reason:
-                    w.fail(p.failure_reason)
+        write_simulated(rec, pushes)
     os.replace(tmp, path)
 
 
