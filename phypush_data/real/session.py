@@ -25,7 +25,7 @@ import numpy as np
 
 from phypush_data.errors import InputError, PhyPushError, RecordingError
 from phypush_data.real.guards import GuardConfig
-from phypush_data.real.session_writer import DROPPED_SAMPLES, PushSummary, _Control, _Inbox, _Writer
+from phypush_data.real.session_writer import DROPPED_SAMPLES, Control, Inbox, PushSummary, SessionWriter
 from phypush_data.recording import Recorder
 from phypush_data.records import (InclineMeasurement, Labels, MassSource, MuSource, ObjectGeometry, PushHeader,
                                   SessionInfo)
@@ -101,9 +101,9 @@ class LoggingSession:
         self.config = config
         self.kinematics = kinematics
         guards = config.guards or GuardConfig.for_rate(session.sample_rate_hz)
-        self._queue = _Inbox(config.queue_samples)
+        self._queue = Inbox(config.queue_samples)
         recorder = Recorder(self.path, session, overwrite=overwrite, tf_stride=config.tf_stride, fsync=config.fsync)
-        self._writer = _Writer(recorder, kinematics, config.block_samples, guards, self._queue)
+        self._writer = SessionWriter(recorder, kinematics, config.block_samples, guards, self._queue)
         self._writer.start()
         self._push_id: int | None = None
         self._next_push_id = self._in_push = self._dropped_in_push = 0
@@ -135,7 +135,7 @@ class LoggingSession:
         header = PushHeader(push_id=self._next_push_id, object_id=object_id, geometry=geometry,
                             surface_id=surface_id, commanded_speed_mps=float(commanded_speed_mps),
                             direction=tuple(float(x) for x in d), labels=labels, seed=seed, notes=notes)
-        self._queue.send(_Control("begin", header=header), wake=False)  # the loop may start at once
+        self._queue.send(Control("begin", header=header), wake=False)  # the loop may start at once
         self._push_id, self._next_push_id = header.push_id, header.push_id + 1
         self._in_push = self._dropped_in_push = 0
         return header.push_id
@@ -158,6 +158,7 @@ class LoggingSession:
                 self.kinematics is None or joint_position_rad is None or joint_velocity_radps is None):
             raise InputError("log() needs ee_linear_velocity_mps, or joint positions and velocities with a "
                              "kinematic model (LoggingSession(..., kinematics=panda_kinematics()))")
+        # field order: session_writer's sample layout (_FIELDS)
         row = (int(t_ns), _copy(joint_position_rad), _copy(joint_velocity_radps), _copy(ee_position_m),
                _copy(ee_orientation_xyzw), _copy(ee_linear_velocity_mps), _copy(ee_angular_velocity_radps),
                _copy(cmd_linear_velocity_mps), _copy(cmd_angular_velocity_radps))
@@ -178,7 +179,7 @@ class LoggingSession:
         self._check_open()
         if self._push_id is None:
             raise RecordingError("end_push() without start_push()", path=self.path)
-        msg = _Control("finish", failure_reason=failure_reason, n_dropped=self._dropped_in_push)
+        msg = Control("finish", failure_reason=failure_reason, n_dropped=self._dropped_in_push)
         self._queue.send(msg)
         finished = msg.done.wait(self.config.end_timeout_s)
         self._push_id = None
@@ -197,7 +198,7 @@ class LoggingSession:
         """Drop the open push: it stays in the file as incomplete (no PUSH_END), never as good data."""
         if self._push_id is None:
             return
-        self._queue.send(_Control("abort", failure_reason=reason))
+        self._queue.send(Control("abort", failure_reason=reason))
         self._push_id = None
 
     @property
@@ -212,7 +213,7 @@ class LoggingSession:
         if self._closed:
             return
         self._closed = True
-        self._queue.send(_Control("stop"))
+        self._queue.send(Control("stop"))
         self._writer.join()
         self._writer.recorder.close()
 

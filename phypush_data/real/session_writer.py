@@ -46,7 +46,7 @@ _FIELDS = ((None, "joint positions"), (None, "joint velocities"), (3, "EE positi
 
 
 @dataclass
-class _Control:
+class Control:
     """begin (header) / finish (failure_reason, n_dropped; answered through done) / abort / stop."""
 
     kind: str
@@ -62,7 +62,7 @@ class _Aborted(Exception):
     """Thrown into an open push to leave it incomplete (no PUSH_END)."""
 
 
-class _Inbox:
+class Inbox:
     """Bounded single-producer, single-consumer queue that costs the producer no lock and no wake-up.
 
     ``queue.Queue`` takes a mutex and signals a condition on every put, so the control loop waits
@@ -109,11 +109,11 @@ def _stack(rows: list[tuple], index: int, width: int | None, name: str) -> np.nd
     return a
 
 
-class _Writer(threading.Thread):
+class SessionWriter(threading.Thread):
     """Owns the Recorder once the session has started; all file writes happen here."""
 
     def __init__(self, recorder: Recorder, kinematics, block_samples: int, guards: GuardConfig,
-                 inbox: _Inbox):
+                 inbox: Inbox):
         super().__init__(name="phypush-session-writer", daemon=True)
         self.recorder, self.kinematics, self.guards, self.inbox = recorder, kinematics, guards, inbox
         self.block_samples = block_samples
@@ -198,7 +198,7 @@ class _Writer(threading.Thread):
         self._push.add_ee(samples)
         self._blocks.append({"t_ns": t, "v": vel, "q": q, "dq": dq})
 
-    def _finish(self, msg: _Control) -> None:
+    def _finish(self, msg: Control) -> None:
         header = self._header
         if self.error is not None:
             msg.error = self.error
