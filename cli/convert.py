@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, print_json
+from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, positive_int, print_json, progress_bar
 
 EXAMPLES = """
   phypush-data convert sim/ --out datasets/sim                    # every .mcap under sim/
@@ -45,7 +45,7 @@ def register(subparsers) -> None:
     p.add_argument("--config", type=Path, metavar="FILE", help="split/window rules, TOML or JSON (see below)")
     p.add_argument("--seed", type=int, help="split seed (overrides the config)")
     p.add_argument("--split-method", choices=["hash", "shuffle"], help="split assignment (overrides the config)")
-    p.add_argument("--workers", type=int, metavar="N", help="processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="processes (default: all cores)")
     p.add_argument("--name", help="dataset name (default: the folder name)")
     p.add_argument("--license", help="licence of the data, recorded in info.json and the card")
     p.add_argument("--strict", action="store_true", help="exit 1 if any file was skipped or salvaged")
@@ -107,11 +107,9 @@ def run(args) -> int:
     bar = None
     progress = on_total = None
     if not args.no_progress and not args.json:
-        from tqdm import tqdm
-
         def on_total(total: int) -> None:
             nonlocal bar
-            bar = tqdm(total=total, unit="B", unit_scale=True, desc="convert", file=sys.stderr)
+            bar = progress_bar(total=total, desc="convert", unit="B", unit_scale=True)
 
         def progress(done: int) -> None:
             if bar is not None:

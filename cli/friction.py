@@ -17,8 +17,8 @@ def register(subparsers) -> None:
     q = add_command(sub, "incline", help="μ from timed slides down a ramp",
                     description="μ = tan θ − 2d / (g t² cos θ) per trial (object released from rest slides d "
                                 "metres in t seconds down a ramp at θ degrees); prints each trial, the mean and "
-                                "the sample std. Rejects t ≤ 0, d ≤ 0, θ outside (0°, 90°) and trials implying "
-                                "μ < 0. Attach the result to a real recording with "
+                                "the sample std (n/a, JSON null, for a single trial). Rejects t ≤ 0, d ≤ 0, "
+                                "θ outside (0°, 90°) and trials implying μ < 0. Attach the result to a real recording with "
                                 "phypush_data.real.incline.incline_labels(InclineMeasurement(...)).",
                     examples=EXAMPLES)
     q.add_argument("--theta", type=float, required=True, metavar="DEG", help="ramp angle, degrees")
@@ -40,6 +40,9 @@ def run(args) -> int:
     print(f"incline θ = {args.theta:g}°, d = {args.distance:g} m, g = {result.g_mps2:g} m/s²")
     for i, (t, mu) in enumerate(zip(args.times, result.mu_trials), 1):
         print(f"  trial {i:2d}: t = {t:.3f} s  μ = {mu:.4f}")
-    print(f"  μ = {result.mu_mean:.4f} ± {result.mu_std:.4f} (sample std; standard error {result.mu_sem:.4f}, "
-          f"{len(result.mu_trials)} trial(s))")
+    if result.mu_std is None:  # one trial: no spread to report
+        print(f"  μ = {result.mu_mean:.4f} (std n/a: a single trial; repeat the slide for a spread)")
+    else:
+        print(f"  μ = {result.mu_mean:.4f} ± {result.mu_std:.4f} (sample std; standard error {result.mu_sem:.4f}, "
+              f"{len(result.mu_trials)} trials)")
     return 0

@@ -3,9 +3,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from phypush_cli.common import add_command, print_json
-from phypush_data.errors import InputError
+from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, positive_int, print_json
+from phypush_data.errors import InputError, RecordingError
 from phypush_data.recording.inspect import describe_recording
+from phypush_data.recording.limits import DEFAULT_LIMITS, ReadLimits
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")  # formats the figure code writes without extra backends
 
 EXAMPLES = """
   phypush-data inspect recordings/sample.mcap
@@ -13,6 +16,9 @@ EXAMPLES = """
   phypush-data inspect sim_out/                      # every .mcap in a folder
   phypush-data inspect my_dataset/                   # a converted dataset: counts and content id
   phypush-data inspect my_dataset/ --plot fig.png    # static figure (matplotlib)
+  phypush-data inspect big.mcap --max-chunk-mib 512  # a file whose chunks exceed the 64 MiB default
+
+exit status: 0 healthy, 1 a recording is DAMAGED (its intact pushes are still listed), 2 error
 """
 
 
@@ -23,11 +29,37 @@ def register(subparsers) -> None:
                     examples=EXAMPLES)
     p.add_argument("path", type=Path, help="an .mcap recording, a folder of them, or a dataset folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", type=Path, metavar="OUT.png", help="also write a static figure")
+    p.add_argument("--plot", type=Path, metavar="OUT.png",
+                   help="also write a static figure (.png, .pdf or .svg) into an existing folder")
+    add_limits_argument(p)
     p.set_defaults(func=run)
 
 
-def _describe(path: Path) -> dict:
+def add_limits_argument(p) -> None:
+    """``--max-chunk-mib``, shared with doctor: raise the reader's memory caps for genuine big files."""
+    p.add_argument("--max-chunk-mib", type=positive_int, metavar="MIB",
+                   help=f"largest chunk, record and decompressed chunk a recording may hold, in MiB "
+                        f"(default {DEFAULT_LIMITS.max_decompressed_bytes >> 20}); bigger ones are "
+                        "reported as damage")
+
+
+def limits_from(args) -> ReadLimits:
+    return DEFAULT_LIMITS if args.max_chunk_mib is None else ReadLimits.with_chunk_mib(args.max_chunk_mib)
+
+
+def _check_plot_target(out: Path) -> None:
+    """Refuse before any work: a typo must not create folders or write a file somewhere else."""
+    if out.suffix.lower() not in PLOT_SUFFIXES:
+        raise InputError(f"--plot needs a file name ending in {', '.join(PLOT_SUFFIXES)}", path=out)
+    if out.is_dir():
+        raise InputError("--plot names a folder, expected a file name", path=out)
+    parent = out.parent
+    if not parent.is_dir():
+        raise InputError(f"--plot: folder {parent} does not exist", path=out,
+                         hint=f"create it first (mkdir -p {parent}) or pick another place")
+
+
+def _describe(path: Path, limits: ReadLimits) -> dict:
     if path.is_dir() and (path / "meta" / "info.json").exists():
         from phypush_data.dataset import describe  # dataset folders need neither MCAP nor MuJoCo
 
@@ -36,13 +68,26 @@ def _describe(path: Path) -> dict:
         files = sorted(path.glob("*.mcap"))
         if not files:
             raise InputError("folder holds no .mcap recordings and no dataset (meta/info.json)", path=path)
-        parts = [describe_recording(f) for f in files]
-        return {"path": str(path), "kind": "recording_folder", "files": parts,
+        parts, unreadable = [], []
+        for file in files:  # one file with nothing to salvage must not hide the others
+            try:
+                parts.append(describe_recording(file, limits=limits))
+            except RecordingError as exc:
+                unreadable.append({"path": str(file), "error": str(exc)})
+        damaged = [p["path"] for p in parts if p["integrity"]["problems"]] + [u["path"] for u in unreadable]
+        return {"path": str(path), "kind": "recording_folder", "files": parts, "unreadable_files": unreadable,
                 "pushes": sum(p["pushes"] for p in parts),
                 "channels": _merge_channels(parts),
-                "integrity": {"ok": all(not p["integrity"]["problems"] for p in parts),
-                              "damaged_files": [p["path"] for p in parts if p["integrity"]["problems"]]}}
-    return describe_recording(path)
+                "integrity": {"ok": not damaged, "damaged_files": damaged}}
+    return describe_recording(path, limits=limits)
+
+
+def _damaged(d: dict) -> bool:
+    if d["kind"] == "recording":
+        return bool(d["integrity"]["problems"])
+    if d["kind"] == "recording_folder":
+        return not d["integrity"]["ok"]
+    return False  # datasets are checked by their manifest (verify), not here
 
 
 def _merge_channels(parts: list[dict]) -> dict:
@@ -78,11 +123,13 @@ def _print_recording(d: dict) -> None:
 
 
 def run(args) -> int:
-    d = _describe(args.path)
+    if args.plot is not None:
+        _check_plot_target(args.plot)
+    d = _describe(args.path, limits_from(args))
     if args.plot is not None:
         from phypush_data.replay.plots import plot_path  # matplotlib only when asked
 
-        plot_path(args.path, args.plot)
+        d["plot"] = str(plot_path(args.path, args.plot).resolve())
     if args.json:
         print_json(d)
     elif d["kind"] == "recording":
@@ -90,9 +137,15 @@ def run(args) -> int:
     elif d["kind"] == "recording_folder":
         for part in d["files"]:
             _print_recording(part)
-        print(f"{d['pushes']} complete pushes in {len(d['files'])} files")
+        for bad in d["unreadable_files"]:
+            print(f"UNREADABLE: {bad['error']}")
+        n_files = len(d["files"]) + len(d["unreadable_files"])
+        print(f"{d['pushes']} complete pushes in {n_files} files"
+              + (f", {len(d['integrity']['damaged_files'])} damaged" if d["integrity"]["damaged_files"] else ""))
     else:
         from phypush_data.dataset import format_description
 
         print(format_description(d))
-    return 0
+    if "plot" in d and not args.json:
+        print(f"wrote figure {d['plot']}")
+    return EXIT_PROBLEMS if _damaged(d) else EXIT_OK

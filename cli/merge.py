@@ -42,7 +42,9 @@ def run(args) -> int:
         sections = load_config_file(args.config)
         rules = SplitRules.from_dict(sections.get("splits", {}))
     if args.seed is not None:
-        rules = replace(rules or SplitRules.from_dict(read_info(args.inputs[0])["splits"]), seed=args.seed)
+        # a shared dataset may lack (or garble) its split rules: fall back to the defaults, not a KeyError
+        stored = read_info(args.inputs[0]).get("splits")
+        rules = replace(rules or SplitRules.from_dict(stored if isinstance(stored, dict) else {}), seed=args.seed)
     report = merge(args.inputs, args.out, rules=rules, name=args.name, license=args.license)
     if args.json:
         print_json(report.to_dict())

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from phypush_cli.common import add_command, run_main
+from phypush_cli.common import add_command, non_negative_int, positive_int, run_main
 from phypush_data.errors import InputError
 
 PROG = "phypush-model"
@@ -43,6 +43,7 @@ EVALUATE_EXAMPLES = """
       --baseline morrf --baseline analytic --baseline mean --baseline range --out reports/table1
   phypush-model evaluate --dataset data/phypush-sim --run runs/force --run runs/mass-only \\
       --run runs/mu-only --out reports/table2
+  phypush-model evaluate --real lab_pushes/ --run runs/force --run runs/data --out reports/real
 
 Writes REPORT/report.json, REPORT/report.md (Table I NRMSE(std) with the fixed 2.8 kg / 0.55
 ranges, biases, Table II when single-property runs are given, Table III physics-law R²,
@@ -71,8 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--dataset", required=True, help="dataset folder")
     t.add_argument("--loss", required=True, choices=["data", "force", "force_joint", "force_acc"])
     t.add_argument("--recipe", default="paper", choices=["paper", "fast"])
-    t.add_argument("--epochs", type=int, help="override the recipe's epochs (annealing scales)")
-    t.add_argument("--batch", type=int, help="override the batch size (peak LR scales by sqrt)")
+    t.add_argument("--epochs", type=positive_int, help="override the recipe's epochs (annealing scales)")
+    t.add_argument("--batch", type=positive_int, help="override the batch size (peak LR scales by sqrt)")
     t.add_argument("--seed", type=int, default=42)
     t.add_argument("--targets", default="both", choices=["both", "mass", "mu"],
                    help="single-property ablation models: mass or mu")
@@ -80,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="friction force of the Coulomb terms: the simulator's measurement, or "
                         "mu_true*|F_norm| as in the published code")
     t.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda")
-    t.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    t.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     t.add_argument("--out", required=True, help="run folder")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -89,7 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     e = add_command(sub, "evaluate", help="score runs and baselines on the same windows",
                     description="Evaluate runs and baselines on the test and OOD domains.",
                     examples=EVALUATE_EXAMPLES)
-    e.add_argument("--dataset", required=True, help="dataset folder")
+    e.add_argument("--dataset", help="dataset folder (simulated test and OOD domains)")
+    e.add_argument("--real", metavar="DIR_OR_DATASET",
+                   help="labelled real pushes instead: a dataset, a folder of recordings, or published-layout "
+                        "condition folders (ground_truth.csv + iterK_*.csv); scored per condition")
     e.add_argument("--run", action="append", default=[], help="run folder (repeatable)")
     e.add_argument("--baseline", action="append", default=[],
                    choices=["morrf", "analytic", "mean", "range"], help="baseline (repeatable)")
@@ -161,6 +165,10 @@ def _train_config(a: argparse.Namespace):
 def _cmd_evaluate(a: argparse.Namespace) -> int:
     from phypush_model.evaluate import evaluate
 
+    if a.real is not None:
+        return _cmd_evaluate_real(a)
+    if a.dataset is None:
+        raise InputError("give --dataset (simulated domains) or --real (labelled real pushes)")
     report = evaluate(a.dataset, a.run, a.baseline, out=a.out, plots=not a.no_plots)
     if a.json:
         print(json.dumps(report["models"]))
@@ -170,6 +178,51 @@ def _cmd_evaluate(a: argparse.Namespace) -> int:
         parts = [f"{d} m {_fmt(c['nrmse_mass'])} mu {_fmt(c['nrmse_mu'])}"
                  for d, c in cells.items() if d in ("test", "ood")]
         print(f"  {name}: " + "; ".join(parts))
+    return 0
+
+
+def _real_dataset(path: Path, scratch: Path) -> Path:
+    """A dataset of the labelled real pushes under ``path`` (converted into ``scratch`` when needed)."""
+    from phypush_model.data import is_dataset_folder
+
+    if is_dataset_folder(path):
+        return path
+    if not path.is_dir():
+        raise InputError("--real must be a dataset, a folder of recordings or of published-layout folders",
+                         path=path)
+    from phypush_data.convert import convert
+
+    folders = [path] if (path / "ground_truth.csv").is_file() else sorted(
+        p.parent for p in path.glob("*/ground_truth.csv"))
+    recordings: Path = path
+    if folders:
+        from phypush_data.real.franka_csv import import_folders
+
+        recordings = scratch / "recordings"
+        import_folders(folders, recordings)
+    convert([recordings], scratch / "dataset", workers=1)
+    return scratch / "dataset"
+
+
+def _cmd_evaluate_real(a: argparse.Namespace) -> int:
+    import tempfile
+
+    from phypush_model.real_eval import evaluate_real
+
+    with tempfile.TemporaryDirectory(prefix="phypush-real-") as scratch:
+        dataset = _real_dataset(Path(a.real), Path(scratch))
+        report = evaluate_real(dataset, a.run, out=a.out, plots=not a.no_plots)
+    if a.json:
+        print(json.dumps(report))
+        return 0
+    print(f"{a.out}/report_real.md, {a.out}/report_real.json")
+    for name, m in report["models"].items():
+        p, c = m["pooled"], m["mu_correlation"]
+        print(f"  {name}: NRMSE m {_fmt(p['nrmse_mass'])} mu {_fmt(p['nrmse_mu'])} (global ranges); "
+              f"mu order {c['pairs_in_order']}/{c['pairs']} pairs")
+        for r in m["conditions"]:
+            print(f"    {r['key']}: m {_fmt(r['mass_kg_mean'])} ({_fmt(r['mass_error_pct'], 1)} %), "
+                  f"mu {_fmt(r['mu_mean'])} (err {_fmt(r['mu_error'])})")
     return 0
 
 
@@ -192,14 +245,15 @@ def _load_velocity_file(path: Path):
 
 def _cmd_estimate(a: argparse.Namespace) -> int:
     from phypush_model import data
-    from phypush_model.estimate import Estimator
+    from phypush_model.estimate import Estimator, estimate_recordings
 
     path = Path(a.input)
     if not path.exists():
         raise InputError("no such file or folder", path=path)
     est = Estimator.load(a.run, which=a.which)
     rows: list[dict[str, Any]] = []
-    if path.is_dir():
+    many = path.is_dir()
+    if data.is_dataset_folder(path):
         ws = data.load_windows(path, split=a.split, domain=a.domain, window_len=est.window_len)
         pm, pmu = est.estimate_windows(ws.batch.velocity_mps.numpy())
         mass_kg, mu = ws.labels()
@@ -207,26 +261,34 @@ def _cmd_estimate(a: argparse.Namespace) -> int:
             rows.append({"episode_id": ws.episode_id[i], "domain": ws.domain[i], "split": ws.split[i],
                          "mass_kg": float(pm[i]), "mu": float(pmu[i]),
                          "true_mass_kg": float(mass_kg[i]), "true_mu": float(mu[i])})
-    elif path.suffix == ".mcap":
-        for trace in data.recording_traces(path):
-            smooth = a.smoothing or (data.REAL_SMOOTHING_SAMPLES if trace["source"] == "real" else 1)
-            e = est.estimate(trace["velocity_mps"], smoothing_samples=smooth,
-                             contact_index=trace["contact_index"])
-            rows.append({"push_id": trace["push_id"], **e.to_dict(),
-                         "true_mass_kg": trace["mass_kg"], "true_mu": trace["mu"]})
+    elif path.is_dir() or path.suffix == ".mcap":
+        rows = estimate_recordings(est, path, smoothing_samples=a.smoothing)
+        many = many or len(rows) != 1
     else:
         e = est.estimate(_load_velocity_file(path), smoothing_samples=a.smoothing or 1)
         rows.append({"input": str(path), **e.to_dict()})
     rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in rows]
+    failed = [r for r in rows if r.get("error")]
+    if rows and len(failed) == len(rows):
+        raise InputError(f"no push could be estimated ({len(failed)} failed; first: {failed[0]['error']})",
+                         path=path)
     if a.json:
-        print(json.dumps(rows if len(rows) != 1 or path.is_dir() else rows[0]))
-        return 0
-    for r in rows:
-        key = r.get("episode_id", r.get("push_id", r.get("input")))
-        truth = ""
-        if r.get("true_mass_kg") is not None:
-            truth = f"  (true {_fmt(r['true_mass_kg'])} kg, mu {_fmt(r.get('true_mu'))})"
-        print(f"{key}: mass {_fmt(r['mass_kg'])} kg, mu {_fmt(r['mu'])}{truth}")
+        print(json.dumps(rows if many else rows[0]))
+    else:
+        for r in rows:
+            key = r.get("episode_id", r.get("input"))
+            if key is None:
+                key = f"{r['recording']} push {r['push_id']}" if many else f"push {r['push_id']}"
+            if r.get("error"):
+                print(f"{key}: skipped: {r['error']}")
+                continue
+            truth = ""
+            if r.get("true_mass_kg") is not None:
+                truth = f"  (true {_fmt(r['true_mass_kg'])} kg, mu {_fmt(r.get('true_mu'))})"
+            print(f"{key}: mass {_fmt(r['mass_kg'])} kg, mu {_fmt(r['mu'])}{truth}")
+    if failed:
+        print(f"{PROG}: {len(failed)} of {len(rows)} pushes could not be estimated", file=sys.stderr)
+        return 1
     return 0
 
 

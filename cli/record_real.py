@@ -1,11 +1,12 @@
 """`phypush-data record real`: an interactive logging session on a robot (or the simulated one)."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
 
-from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, print_json
+from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, print_json, progress_bar
 from phypush_data.errors import InputError
 
 EXAMPLES = """
@@ -35,7 +36,8 @@ def register(subparsers) -> None:
                     help="inclined-plane measurement (theta_deg, distance_m, times_s); μ is computed from it")
     p.add_argument("--pushes", type=int, required=True, metavar="N", help="number of pushes")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the new recording")
-    p.add_argument("--name", metavar="FILE.mcap", help="file name (default <object>_<mass>_<surface>_<time>.mcap)")
+    p.add_argument("--name", metavar="FILE.mcap",
+                   help="plain file name inside --out (default <object>_<mass>_<surface>_<time>.mcap)")
     p.add_argument("--yes", action="store_true", help="no prompts between pushes")
     p.add_argument("--speed", type=float, default=0.08, metavar="MPS", help="push speed (default 0.08 m/s)")
     p.add_argument("--duration", type=float, default=7.0, metavar="S", help="push duration (default 7 s)")
@@ -65,13 +67,26 @@ def _prompt(n: int, yes: bool):
     return before_push
 
 
-def _progress(quiet: bool):
+def _progress(quiet: bool, bar):
     def after_push(summary) -> None:
+        bar.update(1)
         if quiet:
             return
         flags = f"  flags: {', '.join(summary.flags)}" if summary.flags else ""
-        print(f"push {summary.push_id}: {summary.n_samples} samples, {summary.duration_s:.2f} s{flags}", flush=True)
+        # through the bar, so the line does not break it; a plain line when the bar is off (a log)
+        bar.write(f"push {summary.push_id}: {summary.n_samples} samples, {summary.duration_s:.2f} s{flags}",
+                  file=sys.stdout)
+        sys.stdout.flush()
     return after_push
+
+
+def _file_name(name: str, what: str) -> str:
+    """``name`` if it is a plain file name: the recording must land inside --out."""
+    separators = {sep for sep in (os.sep, os.altsep, "/") if sep}
+    if not name or name in (".", "..") or "\0" in name or any(sep in name for sep in separators):
+        raise InputError(f"{what} {name!r} is not a plain file name (no folders, '/' or '..'): "
+                         "the recording must be written inside --out")
+    return name
 
 
 def run(args) -> int:
@@ -79,15 +94,22 @@ def run(args) -> int:
 
     incline = read_incline_file(args.incline) if args.incline is not None else None
     motion = PushMotion(speed_mps=args.speed, duration_s=args.duration)
-    name = args.name or f"{args.object}_{args.mass:g}_{args.surface}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    if args.name is not None:
+        name = _file_name(args.name, "--name")
+    else:
+        name = _file_name(f"{args.object}_{args.mass:g}_{args.surface}_{time.strftime('%Y%m%d-%H%M%S')}.mcap",
+                          "the file name made from --object and --surface,")
     if not args.yes and not sys.stdin.isatty():
         raise InputError("prompts need a terminal: pass --yes to run without them")
     robot = _robot(args)
+    # A bar only without prompts (it would garble them) and on a terminal (progress_bar's rule).
+    bar = progress_bar(total=args.pushes, desc="record real", enabled=args.yes and not args.json, unit="push")
     try:
         result = record_pushes(robot, args.out / name, n_pushes=args.pushes, object_id=args.object,
                                surface_id=args.surface, mass_kg=args.mass, mu=args.mu, incline=incline, motion=motion,
-                               before_push=_prompt(args.pushes, args.yes), after_push=_progress(args.json))
+                               before_push=_prompt(args.pushes, args.yes), after_push=_progress(args.json, bar))
     finally:
+        bar.close()
         robot.close()
     flagged = [p for p in result.pushes if p.flags]
     if args.json:

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
 
-from phypush_cli.common import EXIT_OK, add_command, print_json
+from phypush_cli.common import EXIT_OK, add_command, non_negative_int, positive_int, print_json, progress_bar
 
 EXAMPLES = """
   phypush-data record sim --n 1000 --out sim/                    # Panda, free cube, all cores
@@ -12,6 +12,7 @@ EXAMPLES = """
   phypush-data record sim --n 200 --out quick/ --scene slider --contact planar
   phypush-data record sim --n 500 --out heavy/ --mass-range 2 3 --mu-range 0.5 0.7
   phypush-data record sim --n 1000 --out sim/                    # rerun: finishes missing shards only
+  phypush-data record sim --n 1000 --out mylab/ --profile mylab_panda.toml   # a lab's calibrated arm
 """
 
 DESCRIPTION = """Simulate single pushes of a 15 cm cube (mass and friction drawn per push, reproducible
@@ -32,13 +33,17 @@ def register(subparsers) -> None:
     p.add_argument("--contact", choices=("contact", "planar"), default="contact",
                    help="contact: free cube on the table (default); planar: exact Coulomb joint friction")
     p.add_argument("--seed", type=int, default=0, help="generation seed (default 0)")
-    p.add_argument("--workers", type=int, default=0, metavar="W", help="simulation threads (default: all cores)")
+    p.add_argument("--workers", type=non_negative_int, default=0, metavar="W",
+                   help="simulation threads (default: all cores)")
     p.add_argument("--mass-range", type=float, nargs=2, default=(0.2, 3.0), metavar=("A", "B"),
                    help="cube mass range in kg (default 0.2 3.0)")
     p.add_argument("--mu-range", type=float, nargs=2, default=(0.15, 0.7), metavar=("A", "B"),
                    help="table friction coefficient range (default 0.15 0.7)")
     p.add_argument("--speed", type=float, default=0.08, metavar="V", help="push speed in m/s (default 0.08)")
-    p.add_argument("--shard-size", type=int, default=256, help=argparse.SUPPRESS)
+    p.add_argument("--profile", type=Path, metavar="P.toml",
+                   help="robot profile (TOML from `phypush-data calibrate --fit`); default: the calibrated "
+                        "Franka Panda profile shipped with the package")
+    p.add_argument("--shard-size", type=positive_int, default=256, help=argparse.SUPPRESS)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
@@ -49,24 +54,16 @@ def run(args) -> int:
     from phypush_data.sim.push import PushConfig
     from phypush_data.sim.scene import ContactMode, SceneKind
 
+    from phypush_data.robot.profile import default_profile, load_profile
+
+    profile = load_profile(args.profile) if args.profile is not None else default_profile()
     push = PushConfig(scene=SceneKind(args.scene), contact=ContactMode(args.contact), speed_mps=args.speed,
-                      mass_range_kg=tuple(args.mass_range), mu_range=tuple(args.mu_range))
+                      mass_range_kg=tuple(args.mass_range), mu_range=tuple(args.mu_range), profile=profile)
     config = GenerateConfig(push=push, n_pushes=args.n, seed=args.seed, shard_size=args.shard_size)
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=config.n_pushes, unit="push", file=sys.stderr, desc="record sim", dynamic_ncols=True)
-
-    def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.update(done - bar.n)
-
-    try:
-        summary = generate(args.out, config, workers=args.workers, progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
+    # quiet when stderr is not a terminal: a log gets the summary line, not thousands of \r updates
+    with progress_bar(total=config.n_pushes, desc="record sim", enabled=not args.no_progress, unit="push") as bar:
+        summary = generate(args.out, config, workers=args.workers,
+                           progress=lambda done, total: bar.update(done - bar.n))
     if args.json:
         print_json(summary.to_dict())
     else:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -80,14 +81,29 @@ def resolve_weights(run_or_file: str | Path, which: str = "best") -> Path:
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """The checkpoint dict of ``path``, read with torch's restricted unpickler.
+
+    ``weights_only=True`` admits tensors, containers and plain values only, so a shared run cannot
+    execute code while it loads; a file that needs anything else is refused in one line.
+    """
     path = Path(path)
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"refused: checkpoint holds objects other than tensors and plain values ({first})",
+                         path=path, hint="only load runs from sources you trust; PhyPush runs never need this"
+                         ) from exc
     except Exception as exc:  # noqa: BLE001 - any unreadable file is the user's input problem
-        raise InputError(f"cannot read checkpoint: {exc}", path=path) from exc
+        raise InputError(f"cannot read checkpoint: {_one_line(exc)}", path=path) from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise InputError(f"not a PhyPush model checkpoint (expected format {FORMAT})", path=path)
     return ckpt
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return (text[:200] + "...") if len(text) > 200 else (text or type(exc).__name__)
 
 
 def load_model(run_or_file: str | Path, *, which: str = "best",
@@ -95,8 +111,11 @@ def load_model(run_or_file: str | Path, *, which: str = "best",
     """(model in eval mode, checkpoint dict without the state) from a run folder or file."""
     path = resolve_weights(run_or_file, which)
     ckpt = load_checkpoint(path, map_location=device)
-    model = PhyPushEstimator(ModelConfig.from_dict(ckpt["model_config"]))
-    model.load_state_dict(ckpt["state_dict"])
+    try:
+        model = PhyPushEstimator(ModelConfig.from_dict(ckpt["model_config"]))
+        model.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise InputError(f"checkpoint does not match its model config: {_one_line(exc)}", path=path) from exc
     model.to(device).eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict",)}
     meta["path"] = str(path)

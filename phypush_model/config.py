@@ -158,6 +158,9 @@ def recipe(name: str, *, epochs: int | None = None, batch_size: int | None = Non
                            dropout=0.0, drop_last=True, eval_every=2)
     else:
         raise KeyError(f"unknown recipe {name!r}; choose one of {', '.join(RECIPE_NAMES)}")
+    for what, value in (("epochs", epochs), ("batch size", batch_size)):
+        if value is not None and int(value) < 1:
+            raise KeyError(f"{what} must be 1 or more, got {value}")
     changes: dict[str, Any] = {}
     if epochs is not None:
         changes["epochs"] = int(epochs)

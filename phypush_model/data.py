@@ -198,6 +198,21 @@ def _smooth(v: np.ndarray, samples: int) -> np.ndarray:
     return (c[idx] - c[lo]) / (idx - lo)
 
 
+def recording_files(path: str | Path) -> list[Path]:
+    """An ``.mcap`` file as given, or a folder's ``*.mcap`` files (recursively, sorted, no symlinks)."""
+    path = Path(path)
+    if not path.is_dir():
+        return [path]
+    found = sorted(p for p in path.rglob("*.mcap") if p.is_file() and not p.is_symlink())
+    if not found:
+        raise InputError("folder holds no .mcap recordings and no dataset (meta/info.json)", path=path)
+    return found
+
+
+def is_dataset_folder(path: str | Path) -> bool:
+    return (Path(path) / "meta" / "info.json").is_file()
+
+
 def recording_traces(path: str | Path) -> list[dict[str, Any]]:
     """EE velocity traces along the push axis of every complete push of an MCAP recording.
 

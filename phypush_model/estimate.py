@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from phypush_data.errors import InputError
+from phypush_data.errors import InputError, PhyPushError
 from phypush_model.checkpoint import load_model
-from phypush_model.data import window_from_trace
+from phypush_model.data import REAL_SMOOTHING_SAMPLES, recording_files, recording_traces, window_from_trace
 from phypush_model.fused import FusedEstimator
 
 
@@ -89,3 +89,33 @@ class Estimator:
         mass_kg, mu, attn_mass, attn_mu = (t.numpy()[0] for t in out)  # views, no copies
         return Estimate(mass_kg=float(mass_kg), mu=float(mu), window_start=start, window_mps=window.copy(),
                         attn_mass=attn_mass.copy(), attn_mu=attn_mu.copy())
+
+
+def estimate_recordings(est: Estimator, path: str | Path, *,
+                        smoothing_samples: int | None = None) -> list[dict[str, Any]]:
+    """One row per push of a recording or of every recording in a folder.
+
+    A push whose window cannot be cut, or a recording that cannot be read, becomes a row with an
+    ``error`` (and no estimate) instead of ending the whole run: the converter flags such pushes
+    and goes on, and so does this. ``smoothing_samples`` defaults to 3 for real recordings, else 1.
+    """
+    rows: list[dict[str, Any]] = []
+    for file in recording_files(path):
+        try:
+            traces = recording_traces(file)
+        except PhyPushError as exc:
+            rows.append({"recording": str(file), "push_id": None, "error": str(exc)})
+            continue
+        for trace in traces:
+            smooth = smoothing_samples or (REAL_SMOOTHING_SAMPLES if trace["source"] == "real" else 1)
+            row: dict[str, Any] = {"recording": str(file), "push_id": trace["push_id"]}
+            try:
+                e = est.estimate(trace["velocity_mps"], smoothing_samples=smooth,
+                                 contact_index=trace["contact_index"])
+            except PhyPushError as exc:
+                row["error"] = str(exc)
+            else:
+                row.update(e.to_dict())
+            row.update(true_mass_kg=trace["mass_kg"], true_mu=trace["mu"])
+            rows.append(row)
+    return rows

@@ -88,3 +88,33 @@ def scatter_plot(name: str, by_domain: dict[str, dict[str, np.ndarray]], path: P
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
+
+
+def real_radar_plot(report: dict[str, Any], path: Path) -> None:
+    """The paper's radar plots of real conditions (mass, μ), with the numbers written next to them."""
+    plt = _pyplot()
+    conditions = report["conditions"]
+    n = len(conditions)
+    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    closed = np.append(angles, angles[:1])
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), subplot_kw={"projection": "polar"})
+    for ax, (prop, label) in zip(axes, (("mass_kg", "mass (kg)"), ("mu", "μ"))):
+        true = np.array([c[prop] for c in conditions], dtype=float)
+        ax.plot(closed, np.append(true, true[:1]), "k-o", lw=2, label="true")
+        for a, v in zip(angles, true):
+            ax.annotate(f"{v:.2f}", (a, v), textcoords="offset points", xytext=(0, 6), ha="center", fontsize=8)
+        for name, m in report["models"].items():
+            est = np.array([np.nan if r[f"{prop}_mean"] is None else r[f"{prop}_mean"] for r in m["conditions"]])
+            line, = ax.plot(closed, np.append(est, est[:1]), "-s", lw=1.2, label=name)
+            for a, v in zip(angles, est):
+                if np.isfinite(v):
+                    ax.annotate(f"{v:.2f}", (a, v), textcoords="offset points", xytext=(0, -11),
+                                ha="center", fontsize=7, color=line.get_color())
+        ax.set_xticks(angles)
+        ax.set_xticklabels([f"{c['object']}\n{c['surface']}\n{c['mass_kg']:.2f} kg" for c in conditions],
+                           fontsize=7)
+        ax.set_title(label)
+    axes[1].legend(loc="upper right", bbox_to_anchor=(1.35, 1.1), fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)

@@ -23,6 +23,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,9 +58,19 @@ class TrainResult:
 
 
 def resolve_device(name: str = "auto") -> torch.device:
+    """The torch device named ``name`` (``auto``: CUDA when available); InputError if unusable."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError) as exc:
+        raise InputError(f"unknown device {name!r}", hint="use auto, cpu, cuda or cuda:N") from exc
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(f"device {name!r} asked for, but this machine has no usable CUDA device",
+                         hint="use --device cpu or auto")
+    if device.type not in ("cpu", "cuda"):
+        raise InputError(f"device {name!r} is not supported", hint="use auto, cpu, cuda or cuda:N")
+    return device
 
 
 def make_run_config(loss: str, *, recipe_name: str = "paper", epochs: int | None = None,
@@ -199,9 +210,15 @@ def train(dataset: Any, loss: str = "force", *, out: str | Path, recipe_name: st
     run = make_run_config(loss, recipe_name=recipe_name, epochs=epochs, batch=batch, seed=seed,
                           targets=targets, model=model_config, loss_config=loss_config,
                           train_config=train_config)
+    device = resolve_device(run.train.device)  # before anything is written: a bad device leaves no run
+    if run.train.num_threads < 0:
+        raise InputError(f"threads must be 0 (torch's default) or more, got {run.train.num_threads}")
     ds = open_any(dataset)
     run = dataclasses.replace(run, dataset=dataset_identity(ds))
     run_dir = Path(out)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError("run folder path exists and is not a folder", path=run_dir,
+                         hint="give --out a new or existing folder")
     run_dir.mkdir(parents=True, exist_ok=True)
     config_path, last_path = run_dir / "config.json", run_dir / "last.pt"
     resume = None
@@ -218,7 +235,6 @@ def train(dataset: Any, loss: str = "force", *, out: str | Path, recipe_name: st
     if lc.name != "data" and not train_set.batch.has_forces:
         raise InputError(f"loss {lc.name} needs recorded object forces; this dataset has none",
                          hint="use --loss data, or a simulated dataset")
-    device = resolve_device(tc.device)
     if tc.num_threads > 0:
         torch.set_num_threads(tc.num_threads)
     n = train_set.n
@@ -239,7 +255,7 @@ def train(dataset: Any, loss: str = "force", *, out: str | Path, recipe_name: st
     end_epoch = tc.epochs if stop_after_epochs is None else min(tc.epochs, start_epoch + stop_after_epochs)
     title = f"{lc.name} ({mc.targets}), recipe {tc.recipe}"
     last_plot = time.perf_counter()
-    bar = tqdm(total=tc.epochs * steps, initial=start_epoch * steps, disable=not progress,
+    bar = tqdm(total=tc.epochs * steps, initial=start_epoch * steps, disable=not (progress and sys.stderr.isatty()),
                desc=f"train {lc.name}", unit="step", dynamic_ncols=True)
     with contextlib.closing(bar):
         for epoch in range(start_epoch, end_epoch):

@@ -161,13 +161,17 @@ def _run_tasks(tasks: list[Task], workers: int, progress: Progress | None) -> li
 
 
 def _carry_over(existing: Dataset, staging: Path) -> dict[str, str]:
-    """Hard-link the existing data and window files; return their manifest checksums."""
+    """Hard-link the existing data and window files; return their manifest checksums.
+
+    Only confined regular files are linked (``link_or_copy`` checks each), and the names are
+    the lexically confined info.json entries, so ``staging / rel`` stays inside the staging folder."""
     old = read_manifest(existing.path)
     known = {}
-    for rel in [*existing.info["tables"]["samples"]["files"], *existing.info["tables"]["windows"]["files"]]:
-        link_or_copy(existing.path / rel, staging / rel)
-        if rel in old:
-            known[rel] = old[rel]
+    for table in ("samples", "windows"):
+        for rel in existing.table_entries(table):
+            link_or_copy(existing.path, rel, staging / rel, where=f"{INFO_PATH} tables.{table}.files")
+            if rel in old:
+                known[rel] = old[rel]
     return known
 
 
@@ -181,6 +185,10 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
         raise InputError("no recordings given")
     paths, dup_reports = _drop_duplicates(paths)
     workers = workers or os.cpu_count() or 1
+    if (Path(out) / INFO_PATH).is_file():
+        # check an existing dataset (file lists confined, see dataset.paths) before anything
+        # is created beside it, even the lock file
+        open_dataset(out)
     with locked(out) as target:
         existing = open_dataset(target) if (target / INFO_PATH).is_file() else None
         cfg = resolve_config(target, config)
@@ -200,6 +208,7 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
             tasks = [Task(i, tuple(str(p) for p in group), str(staging), cfg, known_sha)
                      for i, group in enumerate(_pack(paths, cfg.task_bytes))]
             results = _run_tasks(tasks, workers, progress)
+            _refuse_if_all_skipped(dup_reports, results)  # raising here publishes nothing
             if existing is not None and _unchanged(existing, results, cfg, name, license):
                 stage.cancel()  # nothing new: keep the existing bytes (idempotent rerun)
                 report = _unchanged_report(existing, results, dup_reports)
@@ -209,6 +218,22 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
     report.cpu_s = time.process_time() - cpu0 + (0.0 if workers <= 1 or len(tasks) <= 1 else
                                                   sum(r.cpu_s for r in results))
     return report
+
+
+def _refuse_if_all_skipped(dup_reports: list[SourceReport], results: list[TaskResult]) -> None:
+    """No input could be read: an (empty or unchanged) dataset would hide that, so refuse.
+    Inputs already in the dataset count as read (an idempotent rerun is fine)."""
+    sources = [s for r in results for s in r.sources]
+    if any(s.status != "skipped" for s in sources):
+        return
+    detail = ""
+    if sources:
+        first = sources[0]
+        reason = " ".join(first.reason.split())  # one line, whatever the reader's message held
+        detail = "; first: " + (reason if reason.startswith(first.path) else f"{first.path}: {reason}")
+    n = len(sources) + len(dup_reports)
+    raise InputError(f"none of the {n} input recording(s) could be converted{detail}",
+                     hint="check the files with `phypush-data doctor`; nothing was written")
 
 
 def _unchanged(existing: Dataset, results: list[TaskResult], cfg: ConvertConfig, name: str | None,
@@ -230,8 +255,8 @@ def _unchanged_report(existing: Dataset, results: list[TaskResult], dup_reports:
 def _assemble(staging: Path, existing: Dataset | None, results: list[TaskResult], cfg: ConvertConfig,
               known_sums: dict[str, str], name: str | None, license: str | None,
               dup_reports: list[SourceReport]) -> ConvertReport:
-    old_samples = list(existing.info["tables"]["samples"]["files"]) if existing else []
-    old_windows = list(existing.info["tables"]["windows"]["files"]) if existing else []
+    old_samples = existing.table_entries("samples") if existing else []
+    old_windows = existing.table_entries("windows") if existing else []
     samples_files = list(old_samples)
     rows: list[dict] = []
     placement: dict[str, list] = {"data_file": [], "data_row_group": []}

@@ -14,7 +14,7 @@ import numpy as np
 import polars as pl
 import pyarrow as pa
 
-from phypush_data.dataset import manifest
+from phypush_data.dataset import manifest, paths
 from phypush_data.dataset.format import (
     EPISODE_COLUMNS,
     FORMAT_VERSION,
@@ -39,6 +39,8 @@ def open_dataset(path: str | Path, version: str = "1") -> "Dataset":
     root = Path(path)
     info = read_info(root)
     check_compatible(info["format_version"], wanted_major=version, path=root / "meta/info.json")
+    # every listed file is checked before anything is read (see ``paths``)
+    paths.check_tables(root, info)
     return Dataset(root, info)
 
 
@@ -59,14 +61,12 @@ def conform(lf: pl.LazyFrame, columns: Sequence[Column]) -> pl.LazyFrame:
     return lf.select(known + [n for n in have if n not in known])
 
 
-def _scan(root: Path, files: list[str], columns: Sequence[Column]) -> pl.LazyFrame:
-    for rel in files:
-        if not (root / rel).is_file():
-            raise DatasetError("listed in meta/info.json but missing", path=root / rel)
+def _scan(files: list[Path], columns: Sequence[Column]) -> pl.LazyFrame:
+    """``files`` come from ``Dataset.table_files`` (confined, checked just now)."""
     if not files:
         return pl.from_arrow(arrow_schema(tuple(columns)).empty_table()).lazy()
     # one scan per file, each conformed: files written by different MINOR versions may differ
-    return pl.concat([conform(pl.scan_parquet(root / f), columns) for f in files], how="diagonal_relaxed")
+    return pl.concat([conform(pl.scan_parquet(f), columns) for f in files], how="diagonal_relaxed")
 
 
 class Dataset:
@@ -94,25 +94,28 @@ class Dataset:
         return (f"Dataset({str(self.path)!r}, format {self.format_version}, {c.get('episodes', '?')} episodes, "
                 f"{c.get('windows', '?')} windows)")
 
-    def _files(self, table: str) -> list[str]:
-        try:
-            return list(self.info["tables"][table]["files"])
-        except (KeyError, TypeError):
-            raise DatasetError(f"meta/info.json has no file list for table {table!r}", path=self.path) from None
+    def table_entries(self, table: str) -> list[str]:
+        """The info.json file list of ``table`` (relative paths, each lexically confined)."""
+        return paths.table_entries(self.path, self.info, table)
+
+    def table_files(self, table: str) -> list[Path]:
+        """The files of ``table``, re-checked on every call (confined, present, regular, no
+        symlink on the way): the folder may have changed since it was opened."""
+        return paths.table_files(self.path, self.info, table)
 
     # -- tables -----------------------------------------------------------------------------
     def episodes(self) -> pl.LazyFrame:
         """One row per push (valid or not), with labels, domain, split and quality flags."""
-        return _scan(self.path, self._files("episodes"), EPISODE_COLUMNS)
+        return _scan(self.table_files("episodes"), EPISODE_COLUMNS)
 
     def samples(self) -> pl.LazyFrame:
         """Every sample at the recorded rate; simulation-only signals are null for real data."""
-        return _scan(self.path, self._files("samples"), SAMPLE_COLUMNS)
+        return _scan(self.table_files("samples"), SAMPLE_COLUMNS)
 
     def windows(self, split: str | Iterable[str] | None = None, domain: str | Iterable[str] | None = None,
                 source: str | Iterable[str] | None = None) -> pl.LazyFrame:
         """One row per valid push: labels plus the model window and the aligned physics windows."""
-        win = _scan(self.path, self._files("windows"), window_columns(self.window_length))
+        win = _scan(self.table_files("windows"), window_columns(self.window_length))
         labels = self.episodes().select("episode_id", *LABEL_COLUMNS)
         lf = win.join(labels, on="episode_id", how="left", maintain_order="left")
         for name, wanted in (("split", split), ("domain", domain), ("source", source)):
@@ -145,7 +148,7 @@ class Dataset:
 
     # -- integrity ---------------------------------------------------------------------------
     def verify(self) -> int:
-        """Check every file's sha256; raise ChecksumError naming the first bad file."""
+        """Check the file lists, the folder tree and every sha256 (see ``manifest.verify``)."""
         return manifest.verify(self.path)
 
     def describe(self) -> dict[str, Any]:
@@ -223,6 +226,9 @@ def describe(path: str | Path) -> dict[str, Any]:
     """Summary of a dataset folder for ``inspect``: content id, version, counts per split/domain."""
     root = Path(path)
     info = read_info(root)
+    # lexical check of the file lists only: ``inspect`` should flag a hostile dataset, yet still
+    # describe one that merely lost a file (``verify`` names that)
+    paths.all_table_entries(root, info)
     return describe_info(root, info)
 
 

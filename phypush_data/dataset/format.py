@@ -15,7 +15,8 @@ from typing import Any
 
 import pyarrow as pa
 
-from phypush_data.errors import DatasetError, VersionError
+from phypush_data.dataset.paths import optional_file
+from phypush_data.errors import DatasetError, InputError, VersionError
 
 FORMAT_NAME = "phypush-dataset"
 FORMAT_VERSION = "1.0.0"
@@ -189,8 +190,12 @@ def parse_version(text: str, *, path: str | Path | None = None) -> tuple[int, in
 def check_compatible(found: str, *, wanted_major: str | int = FORMAT_VERSION.split(".")[0],
                      path: str | Path | None = None) -> tuple[int, int, int]:
     """Accept any version with the wanted MAJOR that this build can read; raise VersionError else."""
+    try:  # the caller's request is checked first: a bad one is the caller's fault, not the file's
+        want = parse_version(str(wanted_major))[0]
+    except VersionError:
+        raise InputError(f"requested format version {str(wanted_major)!r} is not a MAJOR version number "
+                         f"such as {FORMAT_VERSION.split('.')[0]!r}") from None
     major, minor, patch = parse_version(found, path=path)
-    want = parse_version(str(wanted_major), path=path)[0]
     ours = parse_version(FORMAT_VERSION)[0]
     if want != ours:
         raise VersionError(f"this build reads dataset format {ours}.x, not {want}.x",
@@ -206,6 +211,10 @@ def read_info(root: str | Path) -> dict[str, Any]:
     path = Path(root) / INFO_PATH
     if not Path(root).is_dir():
         raise DatasetError("no such dataset folder", path=root)
+    # refuses a symlinked meta/ or info.json: it could point at another dataset's description
+    if optional_file(root, INFO_PATH, where=INFO_PATH) is None:
+        raise DatasetError(f"not a PhyPush dataset: {INFO_PATH} is missing", path=root,
+                           hint="create one with `phypush-data convert`")
     try:
         info = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -213,6 +222,8 @@ def read_info(root: str | Path) -> dict[str, Any]:
                            hint="create one with `phypush-data convert`") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"malformed JSON ({exc})", path=path) from None
+    except OSError as exc:
+        raise DatasetError(f"cannot read ({exc.strerror or exc})", path=path) from None
     if not isinstance(info, dict) or info.get("format") != FORMAT_NAME or "format_version" not in info:
         raise DatasetError(f"not a {FORMAT_NAME} info file (missing 'format'/'format_version')", path=path)
     return info

@@ -12,7 +12,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Mapping
 
-from phypush_data.dataset.format import MANIFEST_PATH, write_text
+from phypush_data.dataset import paths
+from phypush_data.dataset.format import INFO_PATH, MANIFEST_PATH, read_info, write_text
 from phypush_data.errors import ChecksumError, DatasetError
 
 _BLOCK_BYTES = 1 << 20
@@ -72,44 +73,74 @@ def content_id_of(text: str) -> str:
 
 
 def read_manifest(root: str | Path) -> dict[str, str]:
+    """The manifest's entries; each path must pass the dataset path rule (see ``paths``)."""
     path = Path(root) / MANIFEST_PATH
+    missing = DatasetError(f"{MANIFEST_PATH} is missing", path=root, hint="the dataset was not written completely")
+    if paths.optional_file(root, MANIFEST_PATH, where=MANIFEST_PATH) is None:
+        raise missing
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise DatasetError(f"{MANIFEST_PATH} is missing", path=root, hint="the dataset was not written completely") from None
+        raise missing from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"cannot read ({getattr(exc, 'strerror', None) or exc})", path=path) from None
     entries: dict[str, str] = {}
     for number, line in enumerate(text.splitlines(), 1):
         digest, sep, rel = line.partition("  ")
         if not sep or len(digest) != 64 or not rel:
             raise DatasetError(f"line {number} is not '<sha256>  <path>'", path=path)
+        paths.check_entry(root, rel, where=f"{MANIFEST_PATH} line {number}")
+        if rel in entries:
+            raise DatasetError(f"line {number} lists {rel!r} a second time", path=path)
         entries[rel] = digest
     return entries
 
 
 def content_id(root: str | Path) -> str:
     """Stable content id of a dataset: sha256 of its manifest (first 16 hex digits)."""
-    path = Path(root) / MANIFEST_PATH
+    path = paths.optional_file(root, MANIFEST_PATH, where=MANIFEST_PATH)  # no symlinked manifest
     try:
+        if path is None:
+            raise FileNotFoundError
         return content_id_of(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise DatasetError(f"{MANIFEST_PATH} is missing", path=root) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"cannot read ({getattr(exc, 'strerror', None) or exc})", path=Path(root) / MANIFEST_PATH) from None
 
 
 def verify(root: str | Path) -> int:
-    """Check every file against the manifest; raise ChecksumError naming the first bad file
-    (in manifest order): changed bytes, missing, or present but not listed. Returns the count."""
+    """Check the dataset's files against its manifest and its info.json table lists; raise a
+    DatasetError (ChecksumError for content) naming the first problem. Returns the file count.
+
+    Cheap structural checks run before any hashing: every manifest and table entry obeys the
+    path rule; the folder holds only regular files and folders (no symlinks); every listed
+    file exists; every table file is in the manifest; every data file in the manifest is in a
+    table list; no file is present but unlisted (stray); then each sha256."""
     root = Path(root)
     entries = read_manifest(root)
+    present = set(paths.walk_tree(root)) - {MANIFEST_PATH}
+    tables = paths.all_table_entries(root, read_info(root))
     rels = sorted(entries)
-    present = set(list_files(root))
     for rel in rels:
         if rel not in present:
             raise ChecksumError("listed in the manifest but missing", path=root / rel)
+    listed: set[str] = set()
+    for table, files in tables.items():
+        for rel in files:
+            if rel not in entries:
+                raise ChecksumError(f"listed in {INFO_PATH} tables.{table}.files but not in {MANIFEST_PATH}",
+                                    path=root / rel)
+            listed.add(rel)
+    table_dirs = tuple(d + "/" for d in paths.TABLE_DIRS.values())
+    for rel in rels:
+        if rel.startswith(table_dirs) and rel not in listed:
+            raise ChecksumError(f"in {MANIFEST_PATH} but in no {INFO_PATH} table file list", path=root / rel)
+    extra = sorted(present - set(entries))
+    if extra:
+        raise ChecksumError(f"not listed in {MANIFEST_PATH}", path=root / extra[0])
     for rel, digest in zip(rels, _hash_many(root, rels)):
         if digest != entries[rel]:
             raise ChecksumError(f"sha256 mismatch (manifest {entries[rel][:12]}…, file {digest[:12]}…)",
                                 path=root / rel, hint="the file was changed or damaged after writing")
-    extra = sorted(present - set(entries))
-    if extra:
-        raise ChecksumError(f"not listed in {MANIFEST_PATH}", path=root / extra[0])
     return len(rels)

@@ -31,6 +31,7 @@ from phypush_data.dataset.format import (
     read_info,
 )
 from phypush_data.dataset.manifest import content_id, read_manifest
+from phypush_data.dataset.paths import confined_file
 from phypush_data.dataset.splits import SplitRules
 from phypush_data.dataset.staging import link_or_copy, locked, staged
 from phypush_data.dataset.storage import RowGroupWriter, write_table
@@ -80,12 +81,14 @@ def _copy_table_files(ds: Dataset, table: str, table_dir: str, keep: set[str], s
     renamed: dict[str, str] = {}
     placement: dict[str, tuple[str, int]] = {}
     value_set = pa.array(sorted(keep), type=pa.string())
-    for rel in ds.info["tables"][table]["files"]:
-        pf = pq.ParquetFile(ds.path / rel)
+    where = f"meta/info.json tables.{table}.files"
+    for rel in ds.table_entries(table):
+        # confined, regular, no symlink on the way: an outside file is never read or linked in
+        pf = pq.ParquetFile(confined_file(ds.path, rel, where=where))
         ids = pf.read(columns=["episode_id"]).column("episode_id")
         if pc.all(pc.is_in(ids, value_set=value_set)).as_py() in (True, None):
             new = chunk_path(table_dir, start + len(files))
-            link_or_copy(ds.path / rel, staging / new)
+            link_or_copy(ds.path, rel, staging / new, where=where)
             if rel in old_sums:
                 known[new] = old_sums[rel]
             files.append(new)

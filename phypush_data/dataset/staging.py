@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Iterator
 
 from phypush_data.dataset.format import INFO_PATH
+from phypush_data.dataset.paths import confined_file
 from phypush_data.errors import DatasetError
 
 _TMP, _OLD = ".tmp-", ".old-"
@@ -121,10 +122,18 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def link_or_copy(src: Path, dst: Path) -> None:
-    """Hard-link ``src`` to ``dst`` (files are never modified in place), copying if linking fails."""
+def link_or_copy(src_root: Path, rel: str, dst: Path, *, where: str) -> None:
+    """Hard-link the listed file ``rel`` of the dataset ``src_root`` to ``dst`` (files are never
+    modified in place), copying if linking fails. ``rel`` must pass the dataset path rule and be a
+    regular file reached without symlinks (``paths.confined_file``); ``dst`` must be new. So
+    neither a symlink nor a file from outside the source dataset is ever carried over."""
+    src = confined_file(src_root, rel, where=where)
     dst.parent.mkdir(parents=True, exist_ok=True)
     try:
-        os.link(src, dst)
+        # follow_symlinks=False: plain link(2) on Linux would hard-link a symlink itself
+        os.link(src, dst, follow_symlinks=False)
+    except FileExistsError:
+        raise DatasetError(f"{where} entry {rel!r} would overwrite a file already copied", path=src_root) from None
     except OSError:
-        shutil.copy2(src, dst)
+        shutil.copyfile(src, dst, follow_symlinks=False)
+        shutil.copystat(src, dst, follow_symlinks=False)

@@ -4,8 +4,9 @@ Layout (one folder per object-mass-surface condition, named ``<object>_<mass kg>
 ``ground_truth.csv`` (``Parameter,Value``: ``M_GT`` kg, ``MU_GT`` number or None/N/A) and per push K
 ``iterK_<YYYYMMDD-HHMMSS>_full.csv`` (step,v_y,a_y,is_context_region,is_inference_region),
 ``_100steps.csv`` (step_local,v_y,a_y,is_inference_region: the 100-sample context) and
-``_metadata.csv`` (``Parameter,Value``: TOTAL_STEPS, CTX_/INF_START_ABS/END_ABS, ...). CRLF line
-endings are accepted.
+``_metadata.csv`` (``Parameter,Value``: TOTAL_STEPS, CTX_/INF_START_ABS/END_ABS, ...). LF, CRLF
+and CR-only line endings are accepted, and so is a last line without one when it is complete (two
+published ``ground_truth.csv`` files end so); an incomplete last line is reported as truncated.
 
 One folder → one recording ``<folder>.mcap``, one push per iteration (push id = K), written to a
 temporary name and renamed into place. Labels come from ground_truth.csv (mass weighed; μ from
@@ -103,34 +104,54 @@ class FolderImport:
 
 
 # -- reading the CSV files ---------------------------------------------------------------------------
-def _lines(path: Path) -> list[str]:
-    """Text lines without line endings (CRLF or LF); a file cut off mid-line is an error."""
+_LINE_END = re.compile(r"\r\n|\r|\n")  # Windows, old Mac (CR only) and Unix line endings
+
+
+@dataclass(frozen=True)
+class _Text:
+    path: Path
+    lines: list[str]  # without line endings
+    unterminated: bool  # the file's last line has no line ending: it may have been cut off
+
+    def bad_line(self, n: int, message: str) -> InputError:
+        """The error for line ``n``, naming a cut-off file when that is the likely cause."""
+        if self.unterminated and n == len(self.lines):
+            return InputError(f"line {n}: the file ends mid-line, without a line ending (truncated?); {message}",
+                              path=self.path)
+        return InputError(f"line {n}: {message}", path=self.path)
+
+
+def _lines(path: Path) -> _Text:
+    """The text lines of a CSV file (see the module doc for the line endings accepted)."""
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read file ({exc.strerror or exc})", path=path) from None
     if not data.strip():
         raise InputError("empty file", path=path)
-    if not data.endswith(b"\n"):
-        n = data.count(b"\n") + 1
-        raise InputError(f"line {n}: the file ends without a line ending (truncated?)", path=path)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise InputError(f"not UTF-8 text (byte {exc.start})", path=path) from None
-    return [line[:-1] if line.endswith("\r") else line for line in text.split("\n")[:-1]]
+    lines = _LINE_END.split(text)
+    unterminated = lines[-1] != ""
+    if not unterminated:
+        lines.pop()  # the empty string after the final line ending
+    return _Text(path, lines, unterminated)
 
 
 def _parameters(path: Path) -> dict[str, tuple[str, int]]:
     """``Parameter,Value`` rows → {name: (value, line number)}."""
-    lines = _lines(path)
+    text = _lines(path)
+    lines = text.lines
     if lines[0].strip() != "Parameter,Value":
-        raise InputError(f"line 1: expected the header 'Parameter,Value', got {lines[0]!r}", path=path)
+        raise text.bad_line(1, f"expected the header 'Parameter,Value', got {lines[0]!r}")
     out: dict[str, tuple[str, int]] = {}
     for n, line in enumerate(lines[1:], start=2):
         parts = line.split(",")
-        if len(parts) != 2 or not parts[0].strip():
-            raise InputError(f"line {n}: expected 'name,value', got {line!r}", path=path)
+        cut = n == len(lines) and text.unterminated and not parts[-1].strip()  # "MU_GT," : value cut off
+        if len(parts) != 2 or not parts[0].strip() or cut:
+            raise text.bad_line(n, f"expected 'name,value', got {line!r}")
         name = parts[0].strip()
         if name in out:
             raise InputError(f"line {n}: {name} given twice (first on line {out[name][1]})", path=path)
@@ -153,19 +174,20 @@ def _number(path: Path, params: dict[str, tuple[str, int]], name: str, *, intege
 
 def _table(path: Path, header: tuple[str, ...]) -> np.ndarray:
     """A numeric CSV with exactly ``header`` → (rows, columns) float64."""
-    lines = _lines(path)
+    text = _lines(path)
+    lines = text.lines
     got = tuple(c.strip() for c in lines[0].split(","))
     if got != header:
-        raise InputError(f"line 1: expected columns {','.join(header)}, got {lines[0]!r}", path=path)
+        raise text.bad_line(1, f"expected columns {','.join(header)}, got {lines[0]!r}")
     rows = np.empty((len(lines) - 1, len(header)))
     for n, line in enumerate(lines[1:], start=2):
         cells = line.split(",")
         if len(cells) != len(header):
-            raise InputError(f"line {n}: expected {len(header)} values, got {len(cells)} ({line!r})", path=path)
+            raise text.bad_line(n, f"expected {len(header)} values, got {len(cells)} ({line!r})")
         try:
             rows[n - 2] = [float(c) for c in cells]
         except ValueError:
-            raise InputError(f"line {n}: not a number in {line!r}", path=path) from None
+            raise text.bad_line(n, f"not a number in {line!r}") from None
     if not len(rows):
         raise InputError("no data rows after the header", path=path)
     if not np.isfinite(rows).all():
@@ -360,6 +382,8 @@ def import_folders(folders, out_dir: str | Path, *, overwrite: bool = False) -> 
 
 
 def _write(folder: _Folder, out_dir: Path, overwrite: bool) -> FolderImport:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("exists and is not a folder", path=out_dir, hint="choose a folder for --out")
     target = out_dir / f"{folder.path.name}.mcap"
     if target.exists() and not overwrite:
         raise InputError("recording exists already", path=target, hint="pass --overwrite to replace it")
@@ -379,10 +403,10 @@ def _write(folder: _Folder, out_dir: Path, overwrite: bool) -> FolderImport:
     geometry = CUBE_GEOMETRY if "cube" in folder.object_id.lower() else UNKNOWN_GEOMETRY
     result_out = None
     if loaded:
-        out_dir.mkdir(parents=True, exist_ok=True)
         tmp = out_dir / f".{target.name}.partial-{os.getpid()}"
         last_ns = None
         try:
+            out_dir.mkdir(parents=True, exist_ok=True)  # inside the try: --out may be a file
             with Recorder(tmp, _session_info(folder), overwrite=True, tf_stride=0) as rec:
                 for run, samples, event, flags, vel_file, reference in loaded:
                     notes = f"{folder.path.name}/{vel_file}"

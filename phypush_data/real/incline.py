@@ -24,8 +24,10 @@ class InclineResult:
     measurement: InclineMeasurement
     mu_trials: tuple[float, ...]
     mu_mean: float
-    mu_std: float  # sample std (ddof = 1); 0 for a single trial
-    mu_sem: float  # standard error of the mean
+    # sample std (ddof = 1) and standard error of the mean; None for a single trial, where the
+    # spread is undefined (reporting 0 would claim a perfectly repeatable measurement)
+    mu_std: float | None
+    mu_sem: float | None
     g_mps2: float
 
     def to_dict(self) -> dict:
@@ -66,9 +68,9 @@ def incline_mu(theta_deg: float, distance_m: float, times_s: Sequence[float], *,
 def mu_from_incline(measurement: InclineMeasurement, *, g_mps2: float = GRAVITY_MPS2) -> InclineResult:
     mu = incline_mu(measurement.theta_deg, measurement.distance_m, measurement.times_s, g_mps2=g_mps2)
     n = len(mu)
-    std = float(mu.std(ddof=1)) if n > 1 else 0.0
+    std = float(mu.std(ddof=1)) if n > 1 else None
     return InclineResult(measurement=measurement, mu_trials=tuple(float(x) for x in mu), mu_mean=float(mu.mean()),
-                         mu_std=std, mu_sem=std / math.sqrt(n), g_mps2=g_mps2)
+                         mu_std=std, mu_sem=std / math.sqrt(n) if std is not None else None, g_mps2=g_mps2)
 
 
 def measure(theta_deg: float, distance_m: float, times_s: Sequence[float], *,

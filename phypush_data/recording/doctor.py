@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from phypush_data.errors import RecordingError
+from phypush_data.recording.limits import DEFAULT_LIMITS, ReadLimits
 from phypush_data.recording.reader import Recording, read_recording
 from phypush_data.recording.writer import Recorder
 from phypush_data.records import EventKind
@@ -19,12 +20,13 @@ class Repair:
     pushes_lost: tuple[int, ...]
 
 
-def diagnose(path: str | Path) -> list[str]:
+def diagnose(path: str | Path, *, limits: ReadLimits = DEFAULT_LIMITS) -> list[str]:
     """One line per problem; an empty list means the file is healthy."""
-    return list(read_recording(path).integrity.problems)
+    return list(read_recording(path, limits=limits).integrity.problems)
 
 
-def recover(path: str | Path, out: str | Path, *, overwrite: bool = False) -> Repair:
+def recover(path: str | Path, out: str | Path, *, overwrite: bool = False,
+            limits: ReadLimits = DEFAULT_LIMITS) -> Repair:
     """Rewrite every complete push of ``path`` into a new, properly closed file ``out``.
 
     The copy is written to a temporary name beside ``out`` and renamed into place, so ``out`` is
@@ -35,7 +37,7 @@ def recover(path: str | Path, out: str | Path, *, overwrite: bool = False) -> Re
         raise RecordingError("--recover must name a new file, not the damaged one", path=out)
     if out.exists() and not overwrite:
         raise RecordingError("output exists; refusing to overwrite", path=out)
-    rec: Recording = read_recording(path)
+    rec: Recording = read_recording(path, limits=limits)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     try:
         with Recorder(tmp, rec.session, overwrite=True) as writer:

@@ -4,23 +4,9 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from mcap.reader import make_reader
-
 from phypush_data.recording import channels
+from phypush_data.recording.limits import DEFAULT_LIMITS, ReadLimits
 from phypush_data.recording.reader import Recording, read_recording
-
-
-def _summary_counts(path: Path) -> dict[str, int] | None:
-    """Message counts per topic from the file's statistics record (closed files only)."""
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except Exception:  # noqa: BLE001 - any failure just means: no usable summary
-        return None
-    if summary is None or summary.statistics is None:
-        return None
-    by_id = summary.statistics.channel_message_counts
-    return {ch.topic: by_id.get(ch.id, 0) for ch in summary.channels.values()}
 
 
 def _labels(push) -> dict:
@@ -29,12 +15,13 @@ def _labels(push) -> dict:
             "mu_source": lab.mu_source.value}
 
 
-def describe_recording(path: str | Path) -> dict:
+def describe_recording(path: str | Path, *, limits: ReadLimits = DEFAULT_LIMITS) -> dict:
     """Everything `phypush-data inspect` shows for one file, as JSON-ready data."""
     path = Path(path)
-    rec: Recording = read_recording(path)
-    counts = _summary_counts(path) if rec.integrity.summary_present else None
-    counts = counts or {t: rec.message_counts.get(t, 0) for t in rec.message_counts}
+    rec: Recording = read_recording(path, limits=limits)
+    # counted in the reader's one bounded pass: the statistics record is the file's own claim,
+    # and reading it would mean trusting the footer's offsets
+    counts = rec.message_counts
     samples = sum(len(p.ee) for p in rec.pushes)
     t_all = [int(p.ee.t_ns[0]) for p in rec.pushes] + [int(p.ee.t_ns[-1]) for p in rec.pushes]
     span_s = (max(t_all) - min(t_all)) / 1e9 if t_all else 0.0

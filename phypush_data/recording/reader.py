@@ -1,26 +1,27 @@
-"""Read PhyPush recordings back as typed pushes, salvaging files cut off by a crash.
+"""Read PhyPush recordings back as typed pushes, salvaging files cut off by a crash or damaged.
 
-One sequential pass over the file's records (``mcap``'s StreamReader, CRCs checked) serves both
-finished and truncated files: a finished file ends with its summary; a truncated one stops at the
-last complete chunk, and the reader says how many bytes and which pushes were lost.
+One sequential pass over the file's records (``record_stream``: every declared length checked
+against the file and ``ReadLimits`` first, chunks decompressed with a bound, CRCs checked) serves
+finished, truncated and damaged files alike: a finished file ends with its summary and footer; a
+truncated or damaged one stops at the last record that reads cleanly, and the reader says how many
+bytes and which pushes were lost. Every complete push before the damage is kept.
 """
 from __future__ import annotations
 
-import struct
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.data_stream import ReadDataStream
-from mcap.records import Channel, Chunk, Footer, Message, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
-from zstandard import ZstdError
+from google.protobuf.message import DecodeError
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
 
 from phypush_data.errors import ForeignSchemaError, NotMcapError, RecordingError
 from phypush_data.recording import channels, codec
+from phypush_data.recording.limits import DEFAULT_LIMITS, ReadLimits
+from phypush_data.recording.record_stream import MCAP_MAGIC, ChunkCrcMismatch, DamagedRecord, RecordStream
 from phypush_data.records import (
     EndEffectorSamples,
     EventKind,
@@ -29,7 +30,10 @@ from phypush_data.records import (
     SessionInfo,
 )
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+__all__ = ["MCAP_MAGIC", "Integrity", "ReadLimits", "Recording", "check_mcap_file", "iter_pushes",
+           "read_recording", "read_session"]
+
+_ORPHAN_IDS_SHOWN = 5  # unknown push ids named in the problem line; the rest are only counted
 
 
 @dataclass(frozen=True)
@@ -37,8 +41,8 @@ class Integrity:
     """What a reader found about a file's health."""
 
     summary_present: bool  # file was closed properly (footer + summary section)
-    crc_ok: bool  # no chunk failed its CRC
-    truncated: bool  # data stops before the footer
+    crc_ok: bool  # no chunk (or the data section) failed its CRC
+    truncated: bool  # the file ends before the footer
     bytes_total: int
     bytes_lost: int  # bytes after the last record that could be read
     incomplete_push_ids: tuple[int, ...]  # pushes started but without PUSH_END
@@ -129,17 +133,33 @@ class _Scan:
     def __init__(self, path: Path, size: int):
         self.path, self.size = path, size
         self.schemas: dict[int, Schema] = {}
-        self.topics: dict[int, str] = {}
+        self.topics: dict[int, str] = {}  # our channels, by id
+        self.all_topics: dict[int, str] = {}  # every channel, for the message counts
         self.counts: dict[str, int] = {}
-        self.t_first_ns, self.t_last_ns = 2**63, -1
         self.session: SessionInfo | None = None
         self.open: dict[int, _PushBuilder] = {}
         self.footer = False
+        self.truncated = False
         self.crc_ok = True
-        self.good_bytes = 0
+        self.good_bytes = len(MCAP_MAGIC)  # check_mcap_file has read the magic
+        self.stop_reason = ""  # the damage that ended the pass, if any
         self.problems: list[str] = []
+        self.orphans: dict[str, int] = {}  # topic -> messages for pushes never started
+        self.orphan_ids: set[int] = set()
+
+    def record(self, record: McapRecord) -> PushRecord | None:
+        if isinstance(record, Message):
+            return self.message(record)
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.check_channel(record)
+        elif isinstance(record, Footer):
+            self.footer = True
+        return None
 
     def check_channel(self, channel: Channel) -> None:
+        self.all_topics[channel.id] = channel.topic
         schema = self.schemas.get(channel.schema_id)
         expected = channels.SCHEMAS.get(channel.topic)
         if expected is None:
@@ -151,15 +171,19 @@ class _Scan:
         self.topics[channel.id] = channel.topic
 
     def message(self, msg: Message) -> PushRecord | None:
+        any_topic = self.all_topics.get(msg.channel_id)
+        if any_topic is not None:
+            self.counts[any_topic] = self.counts.get(any_topic, 0) + 1
         topic = self.topics.get(msg.channel_id)
-        if topic is None:
+        if topic is None or topic == channels.TF:
             return None
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        self.t_first_ns = min(self.t_first_ns, msg.log_time)
-        self.t_last_ns = max(self.t_last_ns, msg.log_time)
-        if topic == channels.TF:
-            return None
-        pb = channels.SCHEMAS[topic].FromString(msg.data)
+        try:
+            return self._decoded(topic, channels.SCHEMAS[topic].FromString(msg.data), msg.log_time)
+        except (DecodeError, KeyError, ValueError) as exc:  # CRC-clean bytes whose content is still bad
+            raise DamagedRecord(f"{topic} message at log time {msg.log_time} ns is malformed "
+                                f"({type(exc).__name__}: {exc})") from None
+
+    def _decoded(self, topic: str, pb, log_time_ns: int) -> PushRecord | None:
         if topic == channels.SESSION:
             self.session = codec.session_from_pb(pb)
             return None
@@ -169,8 +193,10 @@ class _Scan:
             self.open[pb.push_id] = _PushBuilder(codec.header_from_pb(pb))
             return None
         builder = self.open.get(pb.push_id)
-        if builder is None:
-            self.problems.append(f"{topic} message for unknown push {pb.push_id} ignored")
+        if builder is None:  # counted, not listed: a hostile file could hold millions
+            self.orphans[topic] = self.orphans.get(topic, 0) + 1
+            if len(self.orphan_ids) < _ORPHAN_IDS_SHOWN:
+                self.orphan_ids.add(pb.push_id)
             return None
         if topic == channels.EE_STATE:
             builder.ee.append(pb)
@@ -181,125 +207,115 @@ class _Scan:
             del self.open[pb.push_id]
             return builder.build(self.path)
         else:
-            builder.events.append(codec.event_from_pb(pb, msg.log_time))
+            builder.events.append(codec.event_from_pb(pb, log_time_ns))
         return None
 
 
-def _indexed_messages(f, scan: _Scan, check_crcs: bool) -> Iterator[Message] | None:
-    """Fast path for a properly closed file: the summary lists schemas and channels and only chunk
-    CRCs need checking. Returns None when the file has no readable summary."""
-    f.seek(-len(MCAP_MAGIC), 2)
-    if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-        return None
-    f.seek(0)
-    try:
-        reader = make_reader(f, validate_crcs=check_crcs)
-        summary = reader.get_summary()
-    except (McapError, EOFError, struct.error, ValueError):
-        return None
-    if summary is None:
-        return None
-    scan.schemas.update(summary.schemas)
-    for channel in summary.channels.values():
-        scan.check_channel(channel)
-    return _chunk_messages(f, sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset), check_crcs)
+def _looks_closed(f, size: int) -> bool:
+    f.seek(size - len(MCAP_MAGIC))
+    return size > len(MCAP_MAGIC) and f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
-def _chunk_messages(f, chunk_indexes, check_crcs: bool) -> Iterator[Message]:
-    """Messages chunk by chunk in file order (the order pushes were written), one chunk in memory.
-    mcap's iter_messages either queues the whole file (file order) or re-sorts by log time."""
-    for index in chunk_indexes:
-        f.seek(index.chunk_start_offset + 1 + 8)  # skip the record's opcode and length
-        chunk = Chunk.read(ReadDataStream(f))
-        for record in breakup_chunk(chunk, validate_crc=check_crcs):
-            if isinstance(record, Message):
-                yield record
-
-
-def _streamed_messages(f, scan: _Scan) -> Iterator[Message]:
-    """Salvage path: read records in order and stop cleanly at the first unreadable byte."""
-    f.seek(0)
-    records = StreamReader(f, validate_crcs=True, record_size_limit=scan.size).records
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            return
-        except CRCValidationError:
-            scan.crc_ok = False
-            scan.problems.append(f"chunk CRC mismatch after byte {scan.good_bytes}: the rest is dropped")
-            return
-        except (McapError, EOFError, struct.error, ValueError, ZstdError, RuntimeError):
-            return  # a short read or a malformed record: everything from here on is unreadable
-        if isinstance(record, Schema):
-            scan.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            scan.check_channel(record)
-        elif isinstance(record, Message):
-            yield record
-            continue
-        elif isinstance(record, Footer):
-            scan.footer = True
-        scan.good_bytes = scan.size if scan.footer else f.tell()
-
-
-def _scan(path: Path, check_crcs: bool = True) -> Iterator[tuple[_Scan, PushRecord | None]]:
-    """Yield (scan state, completed push) lazily, then (scan state, None) once at the end."""
+def _scan(path: Path, check_crcs: bool, limits: ReadLimits) -> Iterator[tuple[_Scan, PushRecord | None]]:
+    """Yield (scan state, completed push) lazily, (scan state, None) once the session is known,
+    and (scan state, None) once at the end."""
     size = check_mcap_file(path)
     scan = _Scan(path, size)
-    yielded: set[int] = set()
     with open(path, "rb") as f:
-        messages = _indexed_messages(f, scan, check_crcs)
-        if messages is not None:
-            try:
-                for m in messages:
-                    push = scan.message(m)
+        # check_crcs=False only speeds up finished files; a cut-off one is always checked
+        stream = RecordStream(f, size, limits, check_crcs=check_crcs or not _looks_closed(f, size))
+        try:
+            for offset, record in stream:
+                if record is None:  # an index or other record the reader does not need
+                    scan.good_bytes = stream.position
+                    continue
+                contents = stream.chunk_records(record, offset) if isinstance(record, Chunk) else (record,)
+                had_session = scan.session is not None
+                for r in contents:
+                    push = scan.record(r)
                     if push is not None:
-                        yielded.add(push.header.push_id)
                         yield scan, push
-                scan.footer, scan.good_bytes = True, size
-            except CRCValidationError:
-                scan = _Scan(path, size)  # a bad chunk in a closed file: salvage what precedes it
-                messages = None
-        if messages is None:
-            for m in _streamed_messages(f, scan):
-                push = scan.message(m)
-                if push is not None and push.header.push_id not in yielded:
-                    yield scan, push
+                scan.good_bytes = size if scan.footer else stream.position
+                if scan.session is not None and not had_session:
+                    yield scan, None
+        except EndOfFile:
+            scan.truncated = True
+        except DamagedRecord as exc:
+            if isinstance(exc, ChunkCrcMismatch):
+                scan.crc_ok = False
+            scan.stop_reason = str(exc)
+    scan.crc_ok = scan.crc_ok and stream.data_crc_ok
+    scan.problems.extend(stream.problems)
     if scan.session is None:
-        raise ForeignSchemaError(f"not a PhyPush recording: no {channels.SESSION} channel", path=path)
+        _refuse_without_session(scan)
     yield scan, None
 
 
+def _refuse_without_session(scan: _Scan) -> None:
+    """Nothing can be salvaged without the session info (the file's first message)."""
+    if scan.truncated and scan.size == len(MCAP_MAGIC):
+        raise RecordingError("holds only the 8-byte MCAP magic: the writer stopped right after opening the "
+                             "file; nothing to recover", path=scan.path)
+    if scan.truncated:
+        raise RecordingError(f"truncated before the session info (only {scan.good_bytes} of {scan.size} bytes "
+                             "readable); nothing to recover", path=scan.path)
+    if scan.stop_reason:
+        raise RecordingError(f"unreadable before the session info: {scan.stop_reason}; nothing to recover",
+                             path=scan.path)
+    raise ForeignSchemaError(f"not a PhyPush recording: no {channels.SESSION} channel", path=scan.path)
+
+
 def _integrity(scan: _Scan) -> Integrity:
-    truncated = not scan.footer
-    problems = list(scan.problems)
-    if truncated:
-        problems.insert(0, f"truncated: no summary/footer; {scan.size - scan.good_bytes} of {scan.size} bytes "
-                           "after the last readable record were lost")
+    lost = 0 if scan.footer else scan.size - scan.good_bytes
+    problems = []
+    if scan.truncated:
+        problems.append(f"truncated: no summary/footer; {lost} of {scan.size} bytes after the last readable "
+                        "record were lost")
+    if scan.stop_reason:
+        problems.append(f"{scan.stop_reason}; the {lost} bytes from byte {scan.good_bytes} to the end were "
+                        "not read")
+    problems.extend(scan.problems)
+    if scan.orphans:
+        ids = ", ".join(str(i) for i in sorted(scan.orphan_ids))
+        more = " ..." if sum(scan.orphans.values()) > len(scan.orphan_ids) else ""
+        for topic, n in sorted(scan.orphans.items()):
+            problems.append(f"{n} {topic} message(s) for unknown push(es) {ids}{more} ignored")
     if scan.open:
         ids = ", ".join(str(i) for i in sorted(scan.open))
         problems.append(f"incomplete push(es) {ids}: started but never ended, not recoverable")
-    return Integrity(summary_present=scan.footer, crc_ok=scan.crc_ok, truncated=truncated, bytes_total=scan.size,
-                     bytes_lost=0 if scan.footer else scan.size - scan.good_bytes,
-                     incomplete_push_ids=tuple(sorted(scan.open)), problems=tuple(problems))
+    return Integrity(summary_present=scan.footer, crc_ok=scan.crc_ok, truncated=scan.truncated,
+                     bytes_total=scan.size, bytes_lost=lost, incomplete_push_ids=tuple(sorted(scan.open)),
+                     problems=tuple(problems))
 
 
-def iter_pushes(path: str | Path, *, check_crcs: bool = True) -> Iterator[PushRecord]:
+def iter_pushes(path: str | Path, *, check_crcs: bool = True, limits: ReadLimits = DEFAULT_LIMITS
+                ) -> Iterator[PushRecord]:
     """Yield complete pushes one at a time (bounded memory). Damage is not reported here: use
     ``read_recording`` or ``inspect`` for that. A truncated file is always CRC-checked."""
-    for _, push in _scan(Path(path), check_crcs):
+    for _, push in _scan(Path(path), check_crcs, limits):
         if push is not None:
             yield push
 
 
-def read_recording(path: str | Path, *, check_crcs: bool = True) -> Recording:
+def read_recording(path: str | Path, *, check_crcs: bool = True, limits: ReadLimits = DEFAULT_LIMITS
+                   ) -> Recording:
     """Read every complete push of a file, with an integrity report. ``check_crcs=False`` skips
-    chunk CRCs of a properly closed file (faster; damage then shows only as decode errors)."""
+    chunk CRCs of a properly closed file (faster; damage then shows only as decode errors).
+    ``limits`` caps what the file may make the reader allocate; a file over them is read up to
+    the first record that exceeds them, and that is reported as a problem."""
     pushes: list[PushRecord] = []
     scan = None
-    for scan, push in _scan(Path(path), check_crcs):
+    for scan, push in _scan(Path(path), check_crcs, limits):
         if push is not None:
             pushes.append(push)
     return Recording(path=Path(path), session=scan.session, pushes=tuple(pushes), integrity=_integrity(scan),
                      message_counts=dict(scan.counts))
+
+
+def read_session(path: str | Path, *, limits: ReadLimits = DEFAULT_LIMITS) -> SessionInfo:
+    """The session info alone: the file's first message, so only the first chunk is read."""
+    with closing(_scan(Path(path), True, limits)) as states:
+        for scan, _ in states:
+            if scan.session is not None:
+                return scan.session
+    raise RecordingError("no session info", path=path)  # not reached: _scan refuses such files

@@ -198,20 +198,10 @@ def read_session(file: str | Path) -> SessionInfo:
     """The session info of a recording without decoding its pushes.
 
     ``iter_pushes`` yields pushes only; the session is the file's first message and sits in the
-    first chunk, so a streaming read stops after a few records (and works on truncated files)."""
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+    first chunk, so the (bounded, damage-tolerant) reader stops after a few records."""
+    from phypush_data.recording import read_session as read_recording_session
 
-    from phypush_data.recording import channels, codec
-
-    topics: dict[int, str] = {}
-    with open(file, "rb") as f:
-        for record in StreamReader(f, validate_crcs=True).records:
-            if isinstance(record, Channel):
-                topics[record.id] = record.topic
-            elif isinstance(record, Message) and topics.get(record.channel_id) == channels.SESSION:
-                return codec.session_from_pb(channels.SCHEMAS[channels.SESSION].FromString(record.data))
-    raise InputError(f"no {channels.SESSION} message", path=file)
+    return read_recording_session(file)
 
 
 def _nothing_matched(path: Path, selection: Selection, seen: list[str]) -> None:

@@ -7,20 +7,28 @@ Layout of the output folder::
     DIR/shard-00001.mcap     …
 
 Shard k always holds push ids [k·S, (k+1)·S), every push a pure function of (seed, push id), and
-a shard is written to a temporary name and renamed when complete. So a rerun after an interruption
-simulates only the missing shards and the folder ends byte-identical to an uninterrupted run, with
-any number of workers.
+a shard is written to a uniquely named temporary file and renamed when complete. So a rerun after
+an interruption simulates only the missing shards and the folder ends byte-identical to an
+uninterrupted run, with any number of workers.
+
+A run holds an exclusive lock on the folder from start to end (as ``convert`` does on a dataset):
+a second run into the same folder is refused with one line, instead of the two deleting or
+renaming each other's temporary files.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import secrets
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import mujoco
 import numpy as np
@@ -33,6 +41,9 @@ from phypush_data.sim.scene import SceneKind
 
 CONFIG_NAME = "sim_config.json"
 CONFIG_FORMAT = "phypush-sim-config/1"
+# Only where the file system refuses a lock on a folder (NFS emulates flock with byte-range locks,
+# which need a file open for writing) is a lock file used, inside the folder.
+LOCK_FALLBACK_NAME = ".record-sim.lock"
 DEFAULT_SHARD_SIZE = 256
 
 ProgressCallback = Callable[[int, int], None]  # (pushes done, pushes in total)
@@ -137,11 +148,79 @@ def _check_or_write_config(out_dir: Path, config: GenerateConfig) -> bool:
     if any(out_dir.glob("shard-*.mcap")):
         raise InputError(f"shards but no {CONFIG_NAME}: not a folder this tool wrote", path=out_dir,
                          hint="write to a new --out folder")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    tmp = _new_temp(path)
+    try:
+        tmp.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return False
+
+
+def _new_temp(path: Path) -> Path:
+    """A new, empty, uniquely named file beside ``path``.
+
+    O_EXCL guarantees no other process has the same name; the mode is 0o666 less the umask, as
+    for a plain ``open()`` (``tempfile.mkstemp`` would leave the finished shard readable by its
+    owner only)."""
+    while True:
+        tmp = path.with_name(f"{path.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+
+
+def _prepare_folder(out_dir: Path) -> None:
+    """Create ``out_dir``; a one-line error when it cannot be a folder (e.g. it is a file)."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("exists and is not a folder", path=out_dir, hint="choose a folder for --out")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output folder ({exc.strerror or exc})", path=out_dir) from None
+
+
+@contextmanager
+def _writer_lock(out_dir: Path) -> Iterator[None]:
+    """Hold the exclusive writer lock of ``out_dir`` (refuse at once if another run has it).
+
+    The lock is on the folder itself, so it leaves no file behind; the kernel drops it when the
+    process ends, however it ends, so a killed run never blocks the rerun that resumes it."""
+    fd = _acquire(out_dir)
+    try:
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _acquire(out_dir: Path) -> int:
+    """A file descriptor holding the folder's exclusive flock."""
+    try:
+        fd = os.open(out_dir, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as exc:
+        raise InputError(f"cannot open the output folder ({exc.strerror or exc})", path=out_dir) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:  # BlockingIOError (EAGAIN: the lock is held) is re-raised here
+            if exc.errno not in (errno.EBADF, errno.ENOLCK, errno.EINVAL, errno.EOPNOTSUPP):
+                raise
+            os.close(fd)
+            fd = -1
+            fd = os.open(out_dir / LOCK_FALLBACK_NAME, os.O_RDWR | os.O_CREAT, 0o666)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise RecordingError(f"another record sim is writing to {out_dir}",
+                             hint="wait for it to finish, or write to another --out folder") from None
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        raise
+    return fd
 
 
 def _first_difference(stored, wanted, prefix: str = "") -> str:
@@ -184,11 +263,14 @@ def write_simulated(rec: Recorder, pushes: Iterable[SimulatedPush]) -> None:
 
 
 def write_shard(path: Path, config: GenerateConfig, shard: int, pushes: list[SimulatedPush]) -> None:
-    """Write one shard to a temporary name, then rename it into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    with Recorder(tmp, session_info(config, shard), overwrite=True) as rec:
-        write_simulated(rec, pushes)
-    os.replace(tmp, path)
+    """Write one shard to a unique temporary name, then rename it into place."""
+    tmp = _new_temp(path)
+    try:
+        with Recorder(tmp, session_info(config, shard), overwrite=True) as rec:
+            write_simulated(rec, pushes)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # only left when the write failed
 
 
 def _count_shard(path: Path, failures: dict[str, int]) -> tuple[int, int]:
@@ -218,11 +300,20 @@ def generate(out_dir: str | Path, config: GenerateConfig, *, workers: int = 0,
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     t0 = time.perf_counter()
+    _prepare_folder(out_dir)
+    with _writer_lock(out_dir):
+        return _generate_locked(out_dir, config, workers, progress, t0)
+
+
+def _generate_locked(out_dir: Path, config: GenerateConfig, workers: int, progress: ProgressCallback | None,
+                     t0: float) -> GenerateSummary:
     _check_or_write_config(out_dir, config)
     failures: dict[str, int] = {}
     counts = {"done": 0, "ok": 0, "written": 0, "resumed": 0, "simulated": 0}
-    for tmp in out_dir.glob("shard-*.mcap.tmp"):
-        tmp.unlink()  # an interrupted shard: it is simulated again below
+    # Under the lock every temp file is a killed run's (shard-K.mcap.tmp from older versions,
+    # shard-K.mcap.<random>.tmp now): that shard is simulated again below.
+    for tmp in [*out_dir.glob("shard-*.mcap*.tmp"), *out_dir.glob(f"{CONFIG_NAME}.*.tmp")]:
+        tmp.unlink(missing_ok=True)
 
     def finished(n: int, n_ok: int) -> None:
         counts["done"] += n

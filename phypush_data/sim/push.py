@@ -5,6 +5,17 @@ pool; bit-identical at any thread count). Python runs only the 100 Hz controller
 the batch, and the per-sample bookkeeping. Inside each 10 ms sample period the physics steps are
 recorded and averaged (``signals.py``), because point samples alias the 1-3 ms impact impulse and
 the free cube's contact chatter (facts §3).
+
+The robot profile (``PushConfig.profile``) sets the scene's physics (scene.py) and three things of
+this loop, each a no-op at its neutral value so the default profile reproduces the pushes of
+before profiles bit for bit:
+- ``command_latency_s``: the command computed at a sample instant is applied d = round(latency /
+  timestep) physics steps later (a per-step control array; d may exceed one period);
+- ``measurement_filter_s``: the joint speeds the robot reports are a first-order low-pass of the
+  true ones, run at every physics step; the EE velocity is J(q)·(filtered q̇). The physics, the
+  controller (which uses positions only) and the object's signals are unchanged;
+- ``speed_scale``: the arm moves at scale × the commanded speed (steady start included), while the
+  recorded command stays the nominal one, as a real robot's log shows what it was asked to do.
 """
 from __future__ import annotations
 
@@ -16,6 +27,7 @@ import mujoco.batch
 import numpy as np
 
 from phypush_data.errors import InputError
+from phypush_data.robot.profile import RobotProfile, default_profile
 from phypush_data.sim import signals
 from phypush_data.sim.controller import CartesianGains, joint_velocity_command
 from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene, SceneKind, load_scene
@@ -33,7 +45,11 @@ _SAMPLES_AFTER_CONTACT = WINDOW_SAMPLES - WINDOW_PRE_CONTACT + 13
 
 @dataclass(frozen=True)
 class PushConfig:
-    """Everything that decides a simulated push except its (seed, push id)."""
+    """Everything that decides a simulated push except its (seed, push id).
+
+    ``duration_s`` is resolved when the config is built (None: auto, from the profile's actual
+    speed). ``dataclasses.replace`` keeps the resolved value, so pass ``duration_s=None`` along
+    when replacing the profile or the speed."""
 
     scene: SceneKind = SceneKind.PANDA
     contact: ContactMode = ContactMode.CONTACT
@@ -49,6 +65,8 @@ class PushConfig:
     pusher_mu: float | None = None  # None: the pad friction of the MJCF (0.15)
     gains: CartesianGains = field(default_factory=CartesianGains)
     tip_angle_deg: float = 10.0  # cube tilt that counts as tipping over
+    # The robot's physics (phypush_data.robot); serialised by value, so a recording carries it.
+    profile: RobotProfile = field(default_factory=default_profile)
 
     def __post_init__(self) -> None:
         for name in ("mass_range_kg", "mu_range"):
@@ -58,12 +76,20 @@ class PushConfig:
             object.__setattr__(self, name, (float(lo), float(hi)))
         if not 0 < self.speed_mps <= 0.5:
             raise InputError(f"speed must be in (0, 0.5] m/s, got {self.speed_mps}")
+        if not isinstance(self.profile, RobotProfile):
+            raise InputError(f"profile must be a RobotProfile, got {type(self.profile).__name__}")
         if self.duration_s is None:
-            object.__setattr__(self, "duration_s", auto_duration_s(load_scene(self.scene, self.contact), self.speed_mps))
+            scene = load_scene(self.scene, self.contact, self.profile)
+            object.__setattr__(self, "duration_s", auto_duration_s(scene, self.actual_speed_mps))
         if self.duration_s <= 0:
             raise InputError(f"duration must be positive, got {self.duration_s} s")
         if self.pusher_mu is not None and self.pusher_mu < 0:
             raise InputError(f"pusher friction must be >= 0, got {self.pusher_mu}")
+
+    @property
+    def actual_speed_mps(self) -> float:
+        """The speed the arm really moves at: commanded × the profile's speed_scale."""
+        return self.speed_mps * self.profile.get("speed_scale")
 
     @property
     def n_samples(self) -> int:
@@ -77,7 +103,7 @@ class PushConfig:
         d = asdict(self)
         d.update(scene=self.scene.value, contact=self.contact.value,
                  mass_range_kg=list(self.mass_range_kg), mu_range=list(self.mu_range),
-                 gains=self.gains.to_dict())
+                 gains=self.gains.to_dict(), profile=self.profile.to_dict())
         return d
 
     @classmethod
@@ -86,6 +112,9 @@ class PushConfig:
         d["scene"], d["contact"] = SceneKind(d["scene"]), ContactMode(d["contact"])
         d["mass_range_kg"], d["mu_range"] = tuple(d["mass_range_kg"]), tuple(d["mu_range"])
         d["gains"] = CartesianGains(**d["gains"])
+        # a config written before profiles existed has none: it was simulated at the MJCF's values,
+        # which the shipped default reproduces until a calibration replaces it
+        d["profile"] = RobotProfile.from_dict(d["profile"]) if "profile" in d else default_profile()
         return cls(**d)
 
 
@@ -126,7 +155,7 @@ def auto_duration_s(scene: Scene, speed_mps: float) -> float:
 
 
 def check_duration(scene: Scene, config: PushConfig) -> None:
-    needed = _samples_needed(scene, config.speed_mps)
+    needed = _samples_needed(scene, config.actual_speed_mps)
     if config.n_samples < needed:
         raise InputError(
             f"a {config.duration_s} s push at {config.speed_mps} m/s ends before the 60-sample "
@@ -162,6 +191,12 @@ def _measure_ee(scene: Scene, q: np.ndarray, qd: np.ndarray):
     return p, rot, None, twist
 
 
+def _filter_gain(tau_s: float, timestep_s: float) -> float | None:
+    """Per-physics-step gain α of the first-order low-pass y += α (x − y) (exact for a signal held
+    over the step: α = 1 − exp(−h/τ)); None for no filter."""
+    return None if tau_s <= 0 else float(-np.expm1(-timestep_s / tau_s))
+
+
 def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread: int) -> _Rollout:
     n, n_samples = len(params), config.n_samples
     substeps = int(round(SAMPLE_PERIOD_S / scene.timestep_s))
@@ -169,7 +204,8 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
     batch = scene.new_batch(n, nthread)
     scene.apply_labels(batch, np.array([p.mass_kg for p in params]), np.array([p.mu for p in params]),
                        config.pusher_mu)
-    scene.set_initial_state(batch, config.speed_mps, np.array([p.cube_offset_m for p in params]),
+    v_nominal, v_actual = config.speed_mps, config.actual_speed_mps
+    scene.set_initial_state(batch, v_actual, np.array([p.cube_offset_m for p in params]),
                             config.gains.damping_m)
     qpos, qvel, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
     nq_cube = 7 if scene.mode is ContactMode.CONTACT else 3
@@ -179,6 +215,20 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
     out = {"sensordata": np.empty((n, substeps, model.nsensordata))}
     if scene.mode is ContactMode.PLANAR:
         out["qfrc_constraint"] = np.empty((n, substeps, model.nv))
+    # latency: the command of sample k acts from physics step k·substeps + delay on; with
+    # delay = periods·substeps + split, period k runs `split` steps on command k − periods − 1,
+    # then the rest on command k − periods (the commands before the first are the first: the arm
+    # starts in steady motion under it)
+    delay_periods, delay_split = divmod(int(round(config.profile.get("command_latency_s") / scene.timestep_s)),
+                                        substeps)
+    delayed = delay_periods > 0 or delay_split > 0
+    sent: list[np.ndarray] = []
+    control = np.empty((n, substeps, model.nu)) if delayed else None
+    alpha = _filter_gain(config.profile.get("measurement_filter_s"), scene.timestep_s)
+    if alpha is not None:
+        record += ("qvel",)
+        out["qvel"] = np.empty((n, substeps, model.nv))
+        qd_reported = qvel[:, scene.robot_dof].copy()  # steady start: the filter is settled
     J = scene.n_robot_joints
     r = _Rollout(
         q=np.empty((n, n_samples, J)), qd=np.empty((n, n_samples, J)), ee_p=np.empty((n, n_samples, 3)),
@@ -187,10 +237,13 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         cube_qvel=np.empty((n, n_samples + 1, nv_cube)), push_force=np.zeros((n, n_samples, 3)),
         table_force=np.zeros((n, n_samples, 3)), cube_qfrc=np.zeros((n, n_samples, 3)),
         touched=np.zeros((n, n_samples), bool), unstable=np.zeros(n, bool))
-    v_push = np.full(n, config.speed_mps)
+    v_push = np.full(n, v_actual)
+    # the command recorded is the nominal one; only the motion carries the speed error
+    cmd_offset = (v_nominal - v_actual) * np.concatenate([PUSH_DIRECTION, np.zeros(3)])
     pusher, table = scene.pusher_on_cube, scene.table_on_cube
     for k in range(n_samples + 1):
-        q, qd = qpos[:, scene.robot_qpos].copy(), qvel[:, scene.robot_dof].copy()
+        q = qpos[:, scene.robot_qpos].copy()
+        qd = qvel[:, scene.robot_dof].copy() if alpha is None else qd_reported.copy()
         r.cube_qpos[:, k], r.cube_qvel[:, k] = qpos[:, cq:cq + nq_cube], qvel[:, cd:cd + nv_cube]
         p, rot, jac, twist = _measure_ee(scene, q, qd)
         if jac is not None:
@@ -199,6 +252,8 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         else:  # slider: the servo's set-point is the push speed
             cmd = v_push[:, None]
             cmd_twist = np.concatenate([v_push[:, None] * PUSH_DIRECTION, np.zeros((n, 3))], axis=1)
+        if v_actual != v_nominal:
+            cmd_twist = cmd_twist + cmd_offset
         if k > 0:  # sample k−1 closes period k−1
             j = k - 1
             r.q[:, j], r.qd[:, j], r.ee_p[:, j], r.ee_rot[:, j] = q, qd, p, rot
@@ -208,13 +263,23 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         # a diverged simulation must not poison the others' numpy: give it a harmless command
         finite = np.isfinite(cmd).all(axis=1)
         r.unstable |= ~finite
-        ctrl[:] = np.where(finite[:, None], cmd, 0.0)
         warnings_before = batch.warning[:, :, 1].sum(axis=1)
         try:
-            batch.rollout(substeps, record=record, out=out)
+            if not delayed:
+                ctrl[:] = np.where(finite[:, None], cmd, 0.0)
+                batch.rollout(substeps, record=record, out=out)
+            else:
+                sent.append(np.where(finite[:, None], cmd, 0.0))
+                control[:, :delay_split] = sent[max(0, k - delay_periods - 1)][:, None]
+                control[:, delay_split:] = sent[max(0, k - delay_periods)][:, None]
+                batch.rollout(substeps, control=control, control_spec=int(mujoco.mjtState.mjSTATE_CTRL),
+                              record=record, out=out)
         except mujoco.batch.SimulationError as exc:
             r.unstable[exc.ids] = True
         r.unstable |= batch.warning[:, :, 1].sum(axis=1) > warnings_before
+        if alpha is not None:
+            for step_qvel in np.moveaxis(out["qvel"][:, :, scene.robot_dof], 1, 0):
+                qd_reported += alpha * (step_qvel - qd_reported)
         sensors = out["sensordata"]
         r.touched[:, k] = (sensors[:, :, pusher.found] > 0).any(axis=1)
         r.push_force[:, k] = sensors[:, :, pusher.force].mean(axis=1)
@@ -231,7 +296,7 @@ def simulate_pushes(config: PushConfig, params: Sequence[PushParams], *, seed: i
     ``nthread`` or on which pushes share the batch."""
     if not params:
         return []
-    scene = load_scene(config.scene, config.contact)
+    scene = load_scene(config.scene, config.contact, config.profile)
     check_duration(scene, config)
     rollout = _run(scene, config, params, nthread)
     return [signals.build_push(scene, config, p, rollout, i, seed=seed,

@@ -1,8 +1,16 @@
-"""Compiled push scenes: compile the MJCF once, resolve every id once, write per-push parameters.
+"""Compiled push scenes: build the MJCF with a robot profile, resolve every id once, write per-push
+parameters.
 
-Every physical constant lives in ``assets/*.xml``; this module only reads them back (cube size,
-gains, joint dynamics, the start pose) and writes the per-push mass and friction into a
-``mujoco.batch.Batch``.
+The geometry, inertias and limits live in ``assets/*.xml``; the robot's fitted physics lives in a
+robot profile (``phypush_data.robot``). A scene is the MJCF edited with ``mujoco.MjSpec`` from the
+profile, then compiled: joint armature, damping and frictionloss and the impedance gains kp/kv
+(Panda only: the slider scene has no arm and ignores those), the pusher pad's solref time
+constant, and the cube pose with the push start (the Panda's ``push_start`` site, the slider's
+carriage) moved with it so the gap to the cube face stays the MJCF's. The profile's loop
+parameters (latency, measurement filter, speed scale) are the push loop's business (push.py); its
+noise model is applied only by randomization. Scenes are cached per (kind, mode, the profile values
+they depend on), so profiles differing only in loop or noise parameters share one compiled model.
+This module then writes the per-push mass and friction into a ``mujoco.batch.Batch``.
 """
 from __future__ import annotations
 
@@ -16,6 +24,7 @@ import mujoco.batch
 import numpy as np
 
 from phypush_data.errors import InputError
+from phypush_data.robot.profile import PARAMETERS, RobotProfile, default_profile
 from phypush_data.sim.controller import steady_motion_start
 from phypush_data.sim.kinematics import ASSETS_DIR, PandaKinematics, panda_kinematics
 
@@ -143,11 +152,64 @@ def _sensor(model: mujoco.MjModel, name: str) -> SensorSlice:
     return SensorSlice(adr, slice(adr + 1, adr + 4))
 
 
-@functools.cache
-def load_scene(kind: SceneKind, mode: ContactMode) -> Scene:
-    """Compile ``assets/<kind>_<mode>.xml`` (once per process) and resolve its ids."""
-    path = ASSETS_DIR / f"{kind.value}_{mode.value}.xml"
-    model = mujoco.MjModel.from_xml_path(str(path))
+# Profile parameters that change the compiled model, per scene kind (the slider has no arm).
+_MODEL_GROUPS = {SceneKind.PANDA: ("arm", "scene"), SceneKind.SLIDER: ("scene",)}
+_PANDA_JOINTS = tuple(f"joint{i}" for i in range(1, 8))  # actuators share the joints' names
+
+
+def load_scene(kind: SceneKind, mode: ContactMode, profile: RobotProfile | None = None) -> Scene:
+    """The scene ``assets/<kind>_<mode>.xml`` built with ``profile`` (default: the shipped one),
+    compiled once per process for each distinct set of the values it depends on."""
+    profile = default_profile() if profile is None else profile
+    if not isinstance(profile, RobotProfile):
+        raise InputError(f"a scene needs a RobotProfile, got {type(profile).__name__}")
+    groups = _MODEL_GROUPS[kind]
+    key = tuple((name, value) for name, value in profile.values if PARAMETERS[name].group in groups)
+    return _compiled_scene(kind, mode, key)
+
+
+def _build_model(kind: SceneKind, mode: ContactMode, values: dict) -> mujoco.MjModel:
+    """The MJCF of ``kind``/``mode`` with the profile's values written in, compiled."""
+    spec = mujoco.MjSpec.from_file(str(ASSETS_DIR / f"{kind.value}_{mode.value}.xml"))
+    if kind is SceneKind.PANDA:
+        for i, name in enumerate(_PANDA_JOINTS):
+            joint = spec.joint(name)
+            joint.armature = values["joint_armature_kgm2"][i]
+            damping = joint.damping  # an array in MjSpec: [damping, 0, 0]
+            damping[0] = values["joint_damping_nms_per_rad"][i]
+            joint.damping = damping
+            joint.frictionloss = values["joint_frictionloss_nm"][i]
+            # intvelocity: force = gain·act + bias, gain = kp, bias = [0, −kp, −kv]
+            act = spec.actuator(name)
+            kp, kv = values["impedance_kp_nm_per_rad"][i], values["impedance_kd_nms_per_rad"][i]
+            gain, bias = act.gainprm, act.biasprm
+            gain[0], bias[1], bias[2] = kp, -kp, -kv
+            act.gainprm, act.biasprm = gain, bias
+    pusher = spec.geom("pusher")
+    solref = pusher.solref
+    solref[0] = values["pad_solref_timeconst_s"]
+    pusher.solref = solref
+    # Move the cube to the profile's centre and the push start by the same amount, so the gap
+    # (and the time to contact) stays the MJCF's. Exact when the profile equals the MJCF.
+    cube = spec.body("cube")
+    pos = cube.pos.copy()
+    shift = np.array([values["cube_center_x_m"] - pos[0], values["cube_center_y_m"] - pos[1], 0.0])
+    pos[0], pos[1] = values["cube_center_x_m"], values["cube_center_y_m"]
+    cube.pos = pos
+    start = spec.site("push_start") if kind is SceneKind.PANDA else spec.body("carriage")
+    if shift.any():
+        start.pos = start.pos + shift
+    return spec.compile()
+
+
+@functools.lru_cache(maxsize=64)  # a calibration search compiles many variants: bound the memory
+def _compiled_scene(kind: SceneKind, mode: ContactMode, key: tuple) -> Scene:
+    model = _build_model(kind, mode, dict(key))
+    return _scene_from_model(kind, mode, model)
+
+
+def _scene_from_model(kind: SceneKind, mode: ContactMode, model: mujoco.MjModel) -> Scene:
+    """Resolve the ids and the start pose of a compiled scene."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     if kind is SceneKind.PANDA:

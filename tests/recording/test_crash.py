@@ -52,7 +52,7 @@ def test_sigkill_mid_push_recovers_exactly_completed_pushes(tmp_path, capsys):
     damaged = tmp_path / "crashed.mcap"
     _record_until_killed(damaged)
 
-    assert data_main(["inspect", str(damaged), "--json"]) == 0
+    assert data_main(["inspect", str(damaged), "--json"]) == 1  # DAMAGED: intact pushes listed, exit 1
     report = json.loads(capsys.readouterr().out)
     assert report["integrity"]["truncated"] is True
     assert report["integrity"]["summary_present"] is False

@@ -27,7 +27,7 @@ def recs(tmp_path_factory) -> dict[str, Path]:
 
 
 def test_inspect_plot_of_a_one_push_recording(recs, tmp_path, capsys):
-    out = tmp_path / "fig" / "push.png"
+    out = tmp_path / "push.png"  # inspect --plot writes into an existing folder only
     assert main(["inspect", str(recs["one"]), "--plot", str(out)]) == 0
     assert _is_png(out)
 

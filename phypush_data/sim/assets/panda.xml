@@ -19,6 +19,13 @@
      Ixz Iyz. Links 0-7 + hand ≈ 17.4 kg. Limits: Franka datasheet (position, velocity, torque).
      gravcomp="1": the robot compensates gravity itself, as the real Panda's firmware does.
 
+     Robot profile: the joint dynamics (armature, damping, frictionloss), the impedance gains kp/kv,
+     the pusher's solref time constant and the cube / push-start position below are overwritten by
+     the robot profile when sim/scene.py builds the scene (phypush_data/robot/profiles/
+     franka_panda.toml is the default, and the only place to change them). The values written here
+     are that default's, so this file also views and compiles on its own; tests/sim/
+     test_sim_profile.py checks that the default profile compiles to exactly this MJCF.
+
      Joint dynamics (armature 0.3 kg·m², damping 4 N·m·s/rad, dry friction 1 N·m on joint 3) are
      calibrated against the real pushes (benchmarks/calibration.py, facts §5): with them the
      simulated contact dip and its recovery time match the real robot's for three cube masses.
@@ -32,7 +39,8 @@
      Controller: panda-py's "integrated velocity" joint impedance, run inside mj_step by MuJoCo's
      intvelocity actuator: activation q_d integrates the commanded joint speed (clamped to the
      joint range), force = kp (q_d - q) - kv q̇ (damping on the measured speed, not an error),
-     clamped to the torque limit. kp and kv are panda-py's defaults. -->
+     clamped to the torque limit. kp and kv are panda-py's defaults (the profile's impedance_kp /
+     impedance_kd). -->
 <mujoco>
   <default>
     <default class="panda">
@@ -50,7 +58,8 @@
          in steady motion (controller.steady_motion_start), so at 0.08 m/s the arm moves steadily
          for 0.375 s before contact (the calibration needs >= 0.35 s, facts §5) and the push is no
          longer than the window needs. 35 mm above the table keeps the push well under the
-         tipping height a/(2 μ) = 10.7 cm at μ = 0.7. -->
+         tipping height a/(2 μ) = 10.7 cm at μ = 0.7. The profile's cube_center_x/y move the cube
+         and this site together, so the gap stays 30 mm. -->
     <site name="push_start" pos="0.47 -0.110 0.035" quat="0 1 0 0" size="0.005" group="4"/>
 
     <body name="link0" childclass="panda">
@@ -101,7 +110,8 @@
                       <!-- Pusher: a flat pad across the open fingertips, 12 cm wide (hand x),
                            1 cm thick (hand y, the push axis), 4 cm tall (hand z). Priority 2
                            beats the cube's 1, so pusher-cube contacts use this friction and
-                           this stiffer solref (calibrated, facts §5). Its mass is in the hand's. -->
+                           this stiffer solref (calibrated, facts §5; its time constant is the profile's
+                           pad_solref_timeconst_s). Its mass is in the hand's. -->
                       <geom name="pusher" type="box" size="0.06 0.005 0.02" pos="0 0 0.1034"
                             friction="0.15 0 0" condim="3" priority="2" solref="0.005 1"
                             contype="2" conaffinity="2" density="0" rgba="0.9 0.4 0.1 1"/>
