@@ -69,6 +69,7 @@ def make_seeds(root: Path) -> dict[str, Path]:
     recording = synthetic.write_recording(root / "good.mcap", range(6), seed=1)
     dataset = root / "good_ds"
     convert([recording], dataset, workers=1)
+    synthetic.write_recording(root / "more" / "more.mcap", range(6, 9), seed=1)  # to append and merge
     csv_root = root / "csv"
     csv_folder, _ = make_folder(csv_root, runs=2)
     return {"recording": recording, "dataset": dataset, "csv": csv_folder}
@@ -183,18 +184,27 @@ def _mutate_dataset(root: Path, rng: random.Random) -> str:
 
 
 def _dataset_case(good: Path, work: Path, rng: random.Random, note: dict) -> None:
-    from phypush_data import open_dataset
+    from phypush_data import merge, open_dataset
+    from phypush_data.convert import convert
 
     root = work / "ds"
     shutil.copytree(good, root)
     note["mutation"] = _mutate_dataset(root, rng)
-    try:
-        ds = open_dataset(root)
-        ds.verify()
-        ds.windows().collect()
-        ds.episodes().collect()
-    except PhyPushError:
-        pass
+    # read before verifying, as train/evaluate/merge do: reading alone must fail cleanly too
+    for step in (lambda ds: ds.collect(ds.windows()), lambda ds: ds.collect(ds.episodes()),
+                 lambda ds: ds.arrays(), lambda ds: ds.verify()):
+        try:
+            step(open_dataset(root))
+        except PhyPushError:
+            pass
+    if rng.random() < 0.2:  # writers too: append to it, merge it with another dataset
+        more = good.parent / "more"
+        for step in (lambda: convert([more], root, workers=1),
+                     lambda: merge([root, good], work / "merged")):
+            try:
+                step()
+            except PhyPushError:
+                pass
 
 
 def _mutate_text(data: bytes, rng: random.Random) -> tuple[bytes, str]:

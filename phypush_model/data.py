@@ -138,7 +138,8 @@ def load_windows(dataset: Any, *, split: str | list[str] | None = None,
                  domain: str | list[str] | None = None, window_len: int = 60) -> WindowSet:
     """Windows of a dataset (a path or an object with ``windows()``), optionally filtered."""
     ds = open_any(dataset)
-    df = ds.windows(split=split, domain=domain).collect()
+    frame = ds.windows(split=split, domain=domain)
+    df = ds.collect(frame) if hasattr(ds, "collect") else frame.collect()  # stand-ins: plain frames
     if df.height == 0:
         raise DatasetError(f"no windows for split={split!r} domain={domain!r}",
                            path=getattr(ds, "path", None))

@@ -43,13 +43,13 @@ REAL_MASS_BIN_EDGES_KG = (0.0, 0.5, 1.0, 1.5, 2.0, math.inf)
 def real_windows(dataset: Any) -> tuple[Any, pl.DataFrame]:
     """(WindowSet, per-row condition table) of the labelled real windows of a dataset."""
     ds = open_any(dataset)
-    df = ds.windows(source="real").collect()
+    df = ds.collect(ds.windows(source="real"))
     df = df.filter(pl.col("mass_kg").is_not_null() & pl.col("mu").is_not_null())
     if df.height == 0:
         raise InputError("no labelled real windows (source real, with mass and mu) in the dataset",
                          path=getattr(ds, "path", None),
                          hint="import real pushes with labels (`phypush-data import franka-csv`) and convert them")
-    keys = ds.episodes().select("episode_id", "object", "surface").collect()
+    keys = ds.collect(ds.episodes().select("episode_id", "object", "surface"))
     df = df.join(keys, on="episode_id", how="left", maintain_order="left")
     conditions = df.select(
         pl.col("object").fill_null("?"), pl.col("surface").fill_null("?"), "mass_kg", "mu",

@@ -27,7 +27,7 @@ from phypush_data.convert.tables import episodes_table, windows_schema
 from phypush_data.convert.task import PARTS_DIR, SourceReport, Task, TaskResult, run_task
 from phypush_data.dataset import stats
 from phypush_data.dataset.assembly import SAMPLE_STATS, Parts, finish, summarize_files
-from phypush_data.dataset.dataset import Dataset, open_dataset
+from phypush_data.dataset.dataset import Dataset, open_dataset, reading_tables
 from phypush_data.dataset.format import INFO_PATH, SAMPLES_DIR, WINDOWS_DIR, chunk_path
 from phypush_data.dataset.manifest import read_manifest, sha256_file
 from phypush_data.dataset.staging import link_or_copy, locked, staged
@@ -213,7 +213,8 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
                 stage.cancel()  # nothing new: keep the existing bytes (idempotent rerun)
                 report = _unchanged_report(existing, results, dup_reports)
             else:
-                report = _assemble(staging, existing, results, cfg, known_sums, name, license, dup_reports)
+                with reading_tables(existing.path if existing else Path(out)):
+                    report = _assemble(staging, existing, results, cfg, known_sums, name, license, dup_reports)
     report.out, report.seconds, report.workers = Path(out), time.perf_counter() - t0, min(workers, len(tasks))
     report.cpu_s = time.process_time() - cpu0 + (0.0 if workers <= 1 or len(tasks) <= 1 else
                                                   sum(r.cpu_s for r in results))
@@ -281,7 +282,7 @@ def _assemble(staging: Path, existing: Dataset | None, results: list[TaskResult]
             windows_files.append(rel)
     (staging / PARTS_DIR).rmdir()
     new_eps = pl.from_arrow(episodes_table(rows, placement)) if rows else None
-    old_eps = existing.episodes().collect() if existing else None
+    old_eps = existing.collect(existing.episodes()) if existing else None
     frames = [f for f in (old_eps, new_eps) if f is not None]
     episodes = pl.concat(frames, how="diagonal_relaxed") if frames else pl.from_arrow(
         episodes_table([], {"data_file": [], "data_row_group": []}))

@@ -7,6 +7,7 @@
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -61,12 +62,29 @@ def conform(lf: pl.LazyFrame, columns: Sequence[Column]) -> pl.LazyFrame:
     return lf.select(known + [n for n in have if n not in known])
 
 
-def _scan(files: list[Path], columns: Sequence[Column]) -> pl.LazyFrame:
+# What polars and Arrow raise on a table file they cannot read (corrupt Parquet, wrong schema).
+_READ_ERRORS = (pl.exceptions.PolarsError, pa.ArrowException, OSError)
+
+
+@contextmanager
+def reading_tables(root: Path, what: str = "the dataset's tables"):
+    """Turn a polars/Arrow read failure into one DatasetError line naming the dataset: a damaged
+    dataset from another lab must never end in a traceback."""
+    try:
+        yield
+    except _READ_ERRORS as exc:
+        first = " ".join(str(exc).split())[:240] or type(exc).__name__
+        raise DatasetError(f"cannot read {what} ({type(exc).__name__}: {first})", path=root,
+                           hint="check it with `phypush-data inspect` / Dataset.verify()") from None
+
+
+def _scan(root: Path, files: list[Path], columns: Sequence[Column]) -> pl.LazyFrame:
     """``files`` come from ``Dataset.table_files`` (confined, checked just now)."""
     if not files:
         return pl.from_arrow(arrow_schema(tuple(columns)).empty_table()).lazy()
     # one scan per file, each conformed: files written by different MINOR versions may differ
-    return pl.concat([conform(pl.scan_parquet(f), columns) for f in files], how="diagonal_relaxed")
+    with reading_tables(root):  # conforming reads each file's schema now
+        return pl.concat([conform(pl.scan_parquet(f), columns) for f in files], how="diagonal_relaxed")
 
 
 class Dataset:
@@ -104,18 +122,27 @@ class Dataset:
         return paths.table_files(self.path, self.info, table)
 
     # -- tables -----------------------------------------------------------------------------
+    def collect(self, frame: pl.LazyFrame) -> pl.DataFrame:
+        """``frame.collect()`` for a frame built from this dataset's tables.
+
+        A table file that cannot be read (corrupt Parquet, wrong schema) surfaces only when a lazy
+        frame is collected, as a polars or Arrow error; this turns it into one DatasetError line
+        naming the dataset, so a damaged dataset from another lab never ends in a traceback."""
+        with reading_tables(self.path):
+            return frame.collect()
+
     def episodes(self) -> pl.LazyFrame:
         """One row per push (valid or not), with labels, domain, split and quality flags."""
-        return _scan(self.table_files("episodes"), EPISODE_COLUMNS)
+        return _scan(self.path, self.table_files("episodes"), EPISODE_COLUMNS)
 
     def samples(self) -> pl.LazyFrame:
         """Every sample at the recorded rate; simulation-only signals are null for real data."""
-        return _scan(self.table_files("samples"), SAMPLE_COLUMNS)
+        return _scan(self.path, self.table_files("samples"), SAMPLE_COLUMNS)
 
     def windows(self, split: str | Iterable[str] | None = None, domain: str | Iterable[str] | None = None,
                 source: str | Iterable[str] | None = None) -> pl.LazyFrame:
         """One row per valid push: labels plus the model window and the aligned physics windows."""
-        win = _scan(self.table_files("windows"), window_columns(self.window_length))
+        win = _scan(self.path, self.table_files("windows"), window_columns(self.window_length))
         labels = self.episodes().select("episode_id", *LABEL_COLUMNS)
         lf = win.join(labels, on="episode_id", how="left", maintain_order="left")
         for name, wanted in (("split", split), ("domain", domain), ("source", source)):
@@ -123,7 +150,8 @@ class Dataset:
             if values is not None:
                 lf = lf.filter(pl.col(name).is_in(values))
         first = ["episode_id", *LABEL_COLUMNS, "window_start"]
-        return lf.select(first + [n for n in lf.collect_schema().names() if n not in first])
+        with reading_tables(self.path):
+            return lf.select(first + [n for n in lf.collect_schema().names() if n not in first])
 
     # -- numpy / torch ---------------------------------------------------------------------------
     def arrays(self, split: str | Iterable[str] | None = None, domain: str | Iterable[str] | None = None,
@@ -135,8 +163,8 @@ class Dataset:
         unknown = set(names) - {s[0] for s in WINDOW_SIGNALS}
         if unknown:
             raise InputError(f"unknown window signal(s) {sorted(unknown)}; known: {[s[0] for s in WINDOW_SIGNALS]}")
-        table = self.windows(split, domain, source).select(
-            "episode_id", "domain", "split", *SCALAR_ARRAYS, *names).collect().to_arrow()
+        table = self.collect(self.windows(split, domain, source).select(
+            "episode_id", "domain", "split", *SCALAR_ARRAYS, *names)).to_arrow()
         return table_arrays(table, names, self.window_length, dtype)
 
     def torch(self, split: str | Iterable[str] | None = None, domain: str | Iterable[str] | None = None,

@@ -226,7 +226,36 @@ def read_info(root: str | Path) -> dict[str, Any]:
         raise DatasetError(f"cannot read ({exc.strerror or exc})", path=path) from None
     if not isinstance(info, dict) or info.get("format") != FORMAT_NAME or "format_version" not in info:
         raise DatasetError(f"not a {FORMAT_NAME} info file (missing 'format'/'format_version')", path=path)
+    check_info_shape(info, path)
     return info
+
+
+# The types of the info.json fields the readers use (other fields are free). Checked on open, so a
+# malformed file from another lab is one line here instead of a KeyError deep in a reader.
+_INFO_TYPES: dict[str, type | tuple[type, ...]] = {
+    "format_version": str, "name": str, "license": (str, type(None)), "window": dict, "counts": dict,
+    "sources": list, "masks": dict, "splits": dict, "tables": dict, "sample_rates_hz": list, "history": list}
+_REQUIRED_INFO = ("format_version", "window", "tables")
+
+
+def check_info_shape(info: dict[str, Any], path: Path) -> None:
+    for key in _REQUIRED_INFO:
+        if key not in info:
+            raise DatasetError(f"info file has no {key!r}", path=path)
+    for key, kind in _INFO_TYPES.items():
+        if key in info and not isinstance(info[key], kind):
+            raise DatasetError(f"info field {key!r} has the wrong type ({type(info[key]).__name__})", path=path)
+    length, pre = info["window"].get("length"), info["window"].get("pre_contact", 0)
+    for name, value, low in (("window.length", length, 1), ("window.pre_contact", pre, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 100_000:
+            raise DatasetError(f"info field {name!r} must be a whole number in [{low}, 100000], got {value!r}",
+                               path=path)
+    for name in ("sources", "history"):
+        if any(not isinstance(item, dict) for item in info.get(name, [])):
+            raise DatasetError(f"info field {name!r} must be a list of objects", path=path)
+    for name in ("masks", "splits", "tables", "counts"):
+        if any(not isinstance(v, (dict, list, str, int, float, type(None))) for v in info.get(name, {}).values()):
+            raise DatasetError(f"info field {name!r} holds a value of an unknown kind", path=path)
 
 
 def dumps_json(obj: Any) -> str:

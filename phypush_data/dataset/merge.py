@@ -21,7 +21,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from phypush_data.dataset.assembly import SAMPLE_STATS, Parts, finish, summarize_files
-from phypush_data.dataset.dataset import Dataset, open_dataset
+from phypush_data.dataset.dataset import Dataset, open_dataset, reading_tables
 from phypush_data.dataset.format import (
     FORMAT_VERSION,
     SAMPLES_DIR,
@@ -133,30 +133,31 @@ def merge(inputs: Iterable[str | Path], out: str | Path, *, rules: SplitRules | 
     ids = [content_id(ds.path) for ds in datasets]
     seen: set[str] = set()
     frames, duplicates = [], 0
-    with locked(out) as target, staged(target) as stage:
+    with locked(out) as target, staged(target) as stage, reading_tables(Path(out), "the merge inputs' tables"):
         staging = stage.path
         samples_files: list[str] = []
         windows_files: list[str] = []
         known: dict[str, str] = {}
         sources: list[dict] = []
         for ds, cid in zip(datasets, ids):
-            eps = ds.episodes().collect()
-            keep_mask = ~eps["episode_id"].is_in(list(seen))
-            duplicates += int((~keep_mask).sum())
-            eps = eps.filter(keep_mask)
-            keep = set(eps["episode_id"].to_list())
-            seen |= keep
-            old_sums = read_manifest(ds.path)
-            new_s, renamed, placement = _copy_table_files(ds, "samples", SAMPLES_DIR, keep, staging,
-                                                          len(samples_files), old_sums, known, per_push=True)
-            new_w, _, _ = _copy_table_files(ds, "windows", WINDOWS_DIR, keep, staging, len(windows_files),
-                                            old_sums, known, per_push=False)
-            samples_files += new_s
-            windows_files += new_w
-            eps = _placed(eps, renamed, placement).with_columns(pl.col("origin_dataset_id").fill_null(pl.lit(cid)))
-            frames.append(eps)
-            sources += [{**s, "origin_dataset_id": s.get("origin_dataset_id") or cid} for s in ds.info.get("sources", [])
-                        if s.get("sha256") not in {x.get("sha256") for x in sources}]
+            with reading_tables(ds.path):  # a damaged input is named, not a traceback
+                eps = ds.collect(ds.episodes())
+                keep_mask = ~eps["episode_id"].is_in(list(seen))
+                duplicates += int((~keep_mask).sum())
+                eps = eps.filter(keep_mask)
+                keep = set(eps["episode_id"].to_list())
+                seen |= keep
+                old_sums = read_manifest(ds.path)
+                new_s, renamed, placement = _copy_table_files(ds, "samples", SAMPLES_DIR, keep, staging,
+                                                              len(samples_files), old_sums, known, per_push=True)
+                new_w, _, _ = _copy_table_files(ds, "windows", WINDOWS_DIR, keep, staging, len(windows_files),
+                                                old_sums, known, per_push=False)
+                samples_files += new_s
+                windows_files += new_w
+                eps = _placed(eps, renamed, placement).with_columns(pl.col("origin_dataset_id").fill_null(pl.lit(cid)))
+                frames.append(eps)
+                sources += [{**s, "origin_dataset_id": s.get("origin_dataset_id") or cid} for s in ds.info.get("sources", [])
+                            if s.get("sha256") not in {x.get("sha256") for x in sources}]
         episodes = pl.concat(frames, how="diagonal_relaxed")
         win_cols = [c for c in datasets[0].windows().collect_schema().names()
                     if c not in ("episode_id", "source", "robot", "object", "surface", "mu_source", "domain", "split",

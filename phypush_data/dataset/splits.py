@@ -45,6 +45,8 @@ class DomainRanges:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "DomainRanges":
+        if not isinstance(d, dict):
+            raise InputError(f"domain ranges must be a table of [low, high] pairs, got {d!r}")
         try:
             return cls(mass_seen_kg=_pair(d.get("mass_seen_kg", cls.mass_seen_kg)),
                        mu_seen=_pair(d.get("mu_seen", cls.mu_seen)))
@@ -85,6 +87,8 @@ class SplitRules:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "SplitRules":
         """Build from the info.json / config-file form; unknown keys are an error (typos)."""
+        if not isinstance(d, dict) or not isinstance(d.get("fractions", {}), dict):
+            raise InputError(f"split rules must be a table with a 'fractions' table, got {d!r}"[:200])
         known = {"seed", "fractions", "group_by", "method", "test_only_sources", "domains"}
         unknown = set(d) - known
         if unknown:

@@ -325,14 +325,14 @@ def dataset_collection(dataset) -> Collection:
     import polars as pl
 
     c = Collection()
-    labels = dataset.episodes().select("mass_kg", "mu", "split", "domain", "source").collect()
+    labels = dataset.collect(dataset.episodes().select("mass_kg", "mu", "split", "domain", "source"))
     c.mass_kg = labels["mass_kg"].cast(pl.Float64).fill_null(float("nan")).to_list()
     c.mu = labels["mu"].cast(pl.Float64).fill_null(float("nan")).to_list()
     c.split, c.domain, c.source = (labels[k].to_list() for k in ("split", "domain", "source"))
     windows = dataset.windows()
-    c.n_windows = int(windows.select(pl.len()).collect().item())
+    c.n_windows = int(dataset.collect(windows.select(pl.len())).item())
     step = max(1, -(-c.n_windows // MAX_DRAWN_WINDOWS))  # only the drawn windows are read
-    drawn = windows.select("velocity_mps", "mass_kg", "mu").gather_every(step).collect()
+    drawn = dataset.collect(windows.select("velocity_mps", "mass_kg", "mu").gather_every(step))
     c.windows = [np.asarray(v, dtype=np.float64) for v in drawn["velocity_mps"].to_list()]
     c.window_mass_kg = drawn["mass_kg"].cast(pl.Float64).fill_null(float("nan")).to_list()
     c.window_mu = drawn["mu"].cast(pl.Float64).fill_null(float("nan")).to_list()

@@ -252,7 +252,7 @@ def iter_dataset_pushes(dataset, selection: Selection = Selection(), *, path: st
         episodes = episodes.filter(pl.col("episode_id").is_in(ids) | pl.col("push_id").is_in(as_int))
     if selection.limit is not None:
         episodes = episodes.head(selection.limit)
-    rows = episodes.select([c for c in _EPISODE_COLUMNS if c in names]).collect()
+    rows = dataset.collect(episodes.select([c for c in _EPISODE_COLUMNS if c in names]))
     if rows.height == 0:
         wanted = " ".join(selection.push_ids) or "(all)"
         raise InputError(f"no episode matched the selection (--push {wanted}, split {selection.split}, "
@@ -262,10 +262,10 @@ def iter_dataset_pushes(dataset, selection: Selection = Selection(), *, path: st
     for lo in range(0, rows.height, DATASET_BATCH_PUSHES):
         batch = rows.slice(lo, DATASET_BATCH_PUSHES)
         ids = batch["episode_id"].to_list()
-        samples = (dataset.samples().filter(pl.col("episode_id").is_in(ids)).select(cols).collect()
+        samples = (dataset.collect(dataset.samples().filter(pl.col("episode_id").is_in(ids)).select(cols))
                    .partition_by("episode_id", as_dict=True, maintain_order=True))
-        windows = (dataset.windows().filter(pl.col("episode_id").is_in(ids))
-                   .select("episode_id", "window_start", "velocity_mps").collect())
+        windows = dataset.collect(dataset.windows().filter(pl.col("episode_id").is_in(ids))
+                                  .select("episode_id", "window_start", "velocity_mps"))
         win_by_id = {r["episode_id"]: r for r in windows.iter_rows(named=True)}
         for row in batch.iter_rows(named=True):
             eid = row["episode_id"]
