@@ -54,6 +54,7 @@ class Tally:
     tracebacks: int = 0
     hangs: int = 0
     failures: list = field(default_factory=list)  # the first few, with what reproduces them
+    # results: cases that ended without a bug; refused: those of them where some step gave a PhyPushError
 
     def to_dict(self) -> dict:
         return {"cases": self.cases, "results": self.results, "refused": self.refused,
@@ -121,7 +122,7 @@ def _recording_case(good: Path, work: Path, rng: random.Random, note: dict) -> N
         try:
             step()
         except PhyPushError:
-            pass
+            note["refused"] = True
 
 
 def _json_paths(obj, prefix=()):
@@ -196,7 +197,7 @@ def _dataset_case(good: Path, work: Path, rng: random.Random, note: dict) -> Non
         try:
             step(open_dataset(root))
         except PhyPushError:
-            pass
+            note["refused"] = True
     if rng.random() < 0.2:  # writers too: append to it, merge it with another dataset
         more = good.parent / "more"
         for step in (lambda: convert([more], root, workers=1),
@@ -204,7 +205,7 @@ def _dataset_case(good: Path, work: Path, rng: random.Random, note: dict) -> Non
             try:
                 step()
             except PhyPushError:
-                pass
+                note["refused"] = True
 
 
 def _mutate_text(data: bytes, rng: random.Random) -> tuple[bytes, str]:
@@ -293,6 +294,7 @@ def run(*, cases: int, seconds: float, seed: int, targets: tuple[str, ...], case
             try:
                 CASES[target](seeds[target], work, rng, note)
                 tally.results += 1
+                tally.refused += bool(note.get("refused"))
             except Hang:
                 tally.hangs += 1
                 tally.failures.append({"case": i, "seed": seed, "kind": "hang", "mutation": note["mutation"]})
