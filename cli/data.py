@@ -14,8 +14,8 @@ EXAMPLES = """examples:
 run 'phypush-data COMMAND --help' for each command's options and examples."""
 
 # Each module exposes register(subparsers). Order = order in --help.
-COMMAND_MODULES = ["record", "import_cmd", "convert", "merge", "inspect_cmd", "doctor", "replay", "friction",
-                   "demo"]
+COMMAND_MODULES = ["record", "import_cmd", "convert", "merge", "inspect_cmd", "doctor", "replay", "calibrate", "friction",
+                   "export_cmd", "demo"]
 
 
 def build_parser() -> argparse.ArgumentParser:
