@@ -9,7 +9,16 @@ EXAMPLES = """
   phypush-data import franka-csv logs/nolid_cube_0.498_green_rub --out recordings/real
   phypush-data import franka-csv logs/*/ --out recordings/real --overwrite --json
   phypush-data convert recordings/real --out datasets/real        # then as any recording
+  phypush-data import lerobot exports/sim-lerobot --out recordings/from-lerobot
+  phypush-data import lerobot exports/sim-lerobot --out recordings/from-lerobot --dataset datasets/from-lerobot
 """
+
+LEROBOT_DESCRIPTION = (
+    "Read a LeRobot v3 dataset written by `phypush-data export lerobot` back into MCAP recordings, one per "
+    "original recording, one push per episode: labels and push metadata from the episode table, EE velocity, "
+    "command, displacement and (simulation) object signals from the frames (float32 as LeRobot stores them), "
+    "laid along the push direction. Joint states, orientations and the object pose are not in an export and are "
+    "not invented. --dataset also converts the recordings into a PhyPush dataset with the export's licence.")
 
 FRANKA_DESCRIPTION = (
     "Converts folders of the published Franka push logs (<object>_<mass kg>_<surface>/ with "
@@ -21,7 +30,7 @@ FRANKA_DESCRIPTION = (
 
 
 def register(subparsers) -> None:
-    p = add_command(subparsers, "import", help="import logs from other tools (franka-csv)",
+    p = add_command(subparsers, "import", help="import logs from other tools (franka-csv, lerobot)",
                     description="Import logs written by other tools as PhyPush recordings.", examples=EXAMPLES)
     sub = p.add_subparsers(title="formats", metavar="FORMAT")
     q = add_command(sub, "franka-csv", help="the published Franka push logs (CSV folders)",
@@ -31,6 +40,14 @@ def register(subparsers) -> None:
     q.add_argument("--overwrite", action="store_true", help="replace recordings that exist already")
     q.add_argument("--json", action="store_true", help="print one JSON report")
     q.set_defaults(func=run)
+    r = add_command(sub, "lerobot", help="a LeRobot v3 export of PhyPush pushes",
+                    description=LEROBOT_DESCRIPTION, examples=EXAMPLES)
+    r.add_argument("folder", type=Path, metavar="DIR", help="the LeRobot dataset folder")
+    r.add_argument("--out", type=Path, required=True, metavar="RECORDINGS", help="folder for the .mcap recordings")
+    r.add_argument("--dataset", type=Path, metavar="DATASET", help="also convert them into this dataset folder")
+    r.add_argument("--overwrite", action="store_true", help="replace recordings that exist already")
+    r.add_argument("--json", action="store_true", help="print one JSON report")
+    r.set_defaults(func=run_lerobot)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -56,3 +73,27 @@ def run(args) -> int:
                 if push.flags:
                     print(f"  iter{push.iteration}: flags {', '.join(push.flags)}")
     return EXIT_PROBLEMS if skipped else EXIT_OK
+
+
+def run_lerobot(args) -> int:
+    from phypush_data.export import import_lerobot
+    from phypush_data.export.lerobot_import import read_export
+
+    report = import_lerobot(args.folder, args.out, overwrite=args.overwrite)
+    out = report.to_dict()
+    if args.dataset is not None:
+        from phypush_data.convert import convert
+
+        licence = read_export(args.folder)[1].get("license")
+        conv = convert(report.recordings, args.dataset, license=licence)
+        out["dataset"] = {"out": str(conv.out), "content_id": conv.content_id, "episodes": conv.counts["episodes"]}
+    if args.json:
+        print_json(out)
+        return EXIT_OK
+    print(f"{report.source}: {report.pushes} push(es), {report.frames} samples → {len(report.recordings)} "
+          f"recording(s) in {report.out}")
+    if args.dataset is not None:
+        print(f"  converted into {out['dataset']['out']} (content id {out['dataset']['content_id']})")
+    else:
+        print(f"  next: phypush-data convert {report.out} --out DATASET")
+    return EXIT_OK

@@ -104,6 +104,11 @@ def _print_recording(d: dict) -> None:
     print(f"{d['path']}: {s['source']} recording, robot {s['robot_model']}, {s['sample_rate_hz']:g} Hz, "
           f"format {s['format_version']}, written by phypush {s['software_version']}")
     print(f"  time span {d['time_span_s']:.2f} s, {d['pushes']} complete push(es), {d['failed_pushes']} flagged failed")
+    prof, rand = s.get("robot_profile"), s.get("randomization")
+    if prof is not None:
+        how = (f"randomized with {rand['name']} (id {rand['id']}, sensor noise {'on' if rand['sensor_noise'] else 'off'}"
+               f"; {s['randomized_pushes']} push(es) carry their draws)") if rand else "not randomized"
+        print(f"  robot profile {prof['name']} (id {prof['id']}), {how}")
     for topic, c in d["channels"].items():
         rate = f"{c['rate_hz']:.1f} msg/s" if c.get("rate_hz") else "-"
         extra = f", {c['samples']} samples" if "samples" in c else ""

@@ -60,6 +60,10 @@ INPUT is a dataset folder, an MCAP recording, or a .npy/.csv/.txt file of EE vel
 the push axis at 100 Hz (exactly 60 samples = a model window; more = a full push, cut with
 the converter's contact rule)."""
 
+EXPORT_EXAMPLES = """
+  phypush-model export runs/force --out share/force-model --license CC-BY-4.0
+  phypush-model estimate --run share/force-model push.mcap      # on any machine with phypush"""
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__, epilog=EXAMPLES,
@@ -114,6 +118,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--domain", help="dataset input: only this domain")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(func=_cmd_estimate)
+
+    x = add_command(sub, "export", help="write a self-describing model folder to share",
+                    description="Write the run's weights as safetensors with its model and run config, history "
+                                "and metrics as JSON, the training dataset's content id, a licence and a model "
+                                "card. `estimate --run FOLDER` and Estimator.load(FOLDER) read it directly; "
+                                "loading executes nothing from the files.",
+                    examples=EXPORT_EXAMPLES)
+    x.add_argument("run", metavar="RUN", help="run folder or checkpoint file")
+    x.add_argument("--out", required=True, help="model folder to write")
+    x.add_argument("--which", default="best", choices=["best", "final"], help="weights of the run")
+    x.add_argument("--license", metavar="SPDX",
+                   help="licence of the model (default: the training dataset's, when its folder is here)")
+    x.add_argument("--overwrite", action="store_true", help="replace an earlier model folder at --out")
+    x.add_argument("--json", action="store_true", help="print JSON")
+    x.set_defaults(func=_cmd_export)
 
     try:  # the end-to-end pipeline command, when this checkout has it
         pipeline = importlib.import_module("phypush_cli.pipeline")
@@ -289,6 +308,18 @@ def _cmd_estimate(a: argparse.Namespace) -> int:
     if failed:
         print(f"{PROG}: {len(failed)} of {len(rows)} pushes could not be estimated", file=sys.stderr)
         return 1
+    return 0
+
+
+def _cmd_export(a: argparse.Namespace) -> int:
+    from phypush_model.export import export_model
+
+    report = export_model(a.run, a.out, which=a.which, license=a.license, overwrite=a.overwrite)
+    if a.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print(f"{report.out}: model folder from {report.source} (dataset {report.dataset_content_id}, "
+              f"licence {report.license}): {', '.join(report.files)}")
     return 0
 
 

@@ -13,6 +13,8 @@ EXAMPLES = """
   phypush-data record sim --n 500 --out heavy/ --mass-range 2 3 --mu-range 0.5 0.7
   phypush-data record sim --n 1000 --out sim/                    # rerun: finishes missing shards only
   phypush-data record sim --n 1000 --out mylab/ --profile mylab_panda.toml   # a lab's calibrated arm
+  phypush-data record sim --n 31759 --out full/ --seed 42 --randomize default # domain-randomized, with sensor noise
+  phypush-data record sim --n 1000 --out dr/ --profile mylab_panda.toml --randomize mylab_dr.toml
 """
 
 DESCRIPTION = """Simulate single pushes of a 15 cm cube (mass and friction drawn per push, reproducible
@@ -20,7 +22,10 @@ from --seed and the push id) and write them to DIR as shard-00000.mcap, ... (256
 plus DIR/sim_config.json. Rerunning the same command after an interruption completes only the
 missing shards, with identical results; a different config for an existing DIR is refused.
 Pushes that never touch the cube, tip it over or go unstable are kept, marked failed, and
-counted in the summary."""
+counted in the summary. Without --randomize every push is simulated at the profile, noise-free;
+with it, each push draws its own physics, latency, speed error, cube size and sensor noise from
+the file's ranges (a pure function of --seed and the push id; the labels are those of a plain run)
+and stores what it drew in its header."""
 
 
 def register(subparsers) -> None:
@@ -43,6 +48,9 @@ def register(subparsers) -> None:
     p.add_argument("--profile", type=Path, metavar="P.toml",
                    help="robot profile (TOML from `phypush-data calibrate --fit`); default: the calibrated "
                         "Franka Panda profile shipped with the package")
+    p.add_argument("--randomize", metavar="R.toml",
+                   help="domain randomization per push (phypush-randomization/1 TOML); 'default': the "
+                        "shipped ranges around the default profile (robot/profiles/franka_panda_randomize.toml)")
     p.add_argument("--shard-size", type=positive_int, default=256, help=argparse.SUPPRESS)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -55,10 +63,13 @@ def run(args) -> int:
     from phypush_data.sim.scene import ContactMode, SceneKind
 
     from phypush_data.robot.profile import default_profile, load_profile
+    from phypush_data.robot.randomization import load_randomization
 
     profile = load_profile(args.profile) if args.profile is not None else default_profile()
+    randomization = load_randomization(args.randomize) if args.randomize is not None else None
     push = PushConfig(scene=SceneKind(args.scene), contact=ContactMode(args.contact), speed_mps=args.speed,
-                      mass_range_kg=tuple(args.mass_range), mu_range=tuple(args.mu_range), profile=profile)
+                      mass_range_kg=tuple(args.mass_range), mu_range=tuple(args.mu_range), profile=profile,
+                      randomization=randomization)
     config = GenerateConfig(push=push, n_pushes=args.n, seed=args.seed, shard_size=args.shard_size)
     # quiet when stderr is not a terminal: a log gets the summary line, not thousands of \r updates
     with progress_bar(total=config.n_pushes, desc="record sim", enabled=not args.no_progress, unit="push") as bar:

@@ -13,7 +13,9 @@ import numpy as np
 
 from phypush_data.errors import RecordingError
 
-FORMAT_VERSION = "1.0"
+# Recording format, MAJOR.MINOR: a MINOR adds fields that older readers skip and newer readers
+# read as empty. 1.1: PushHeader.randomized (the values a domain-randomized push drew).
+FORMAT_VERSION = "1.1"
 
 
 class Source(enum.Enum):
@@ -90,6 +92,15 @@ class ObjectGeometry:
 
 
 @dataclass(frozen=True)
+class NamedValue:
+    """One named number with its unit, e.g. ("joint_damping_nms_per_rad[2]", 4.3, "N*m*s/rad")."""
+
+    name: str
+    value: float
+    unit: str = ""
+
+
+@dataclass(frozen=True)
 class PushHeader:
     push_id: int
     object_id: str
@@ -100,6 +111,9 @@ class PushHeader:
     labels: Labels
     seed: int | None = None
     notes: str = ""
+    # Domain randomization: the values this push drew (vectors flattened as name[i]), in draw
+    # order; () for a push simulated at the session's profile, a real push, or an older file.
+    randomized: tuple[NamedValue, ...] = ()
 
 
 @dataclass(frozen=True)

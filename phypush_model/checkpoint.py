@@ -5,7 +5,8 @@ A weights file (``best.pt``, ``final.pt``) is a dict::
     {"format": "phypush-model/1", "model_config": {...}, "run_config": {...},
      "state_dict": {...}, "epoch": int, "val": {...}}
 
-so a model can be rebuilt from the file alone. ``last.pt`` (resume state) adds the optimiser,
+so a model can be rebuilt from the file alone. An exported model folder (``phypush_model.export``:
+``model.json`` + ``model.safetensors`` + JSON config) loads the same way; ``load_model`` takes either. ``last.pt`` (resume state) adds the optimiser,
 scheduler, RNG states and the metrics history. Every write goes to a temporary file in the
 same folder and is moved into place with ``os.replace``: a run killed mid-write keeps the
 previous complete file.
@@ -27,6 +28,9 @@ from phypush_model.model import PhyPushEstimator
 
 FORMAT = "phypush-model/1"
 WEIGHT_FILES = ("best.pt", "final.pt")
+FOLDER_FORMAT = "phypush-model-folder/1"  # an exported, shareable model folder
+MODEL_INDEX = "model.json"
+WEIGHTS_FILE = "model.safetensors"
 
 
 def temp_path(folder: Path, suffix: str) -> Path:
@@ -71,6 +75,8 @@ def resolve_weights(run_or_file: str | Path, which: str = "best") -> Path:
     path = Path(run_or_file)
     if path.is_file():
         return path
+    if is_model_folder(path):
+        return path / WEIGHTS_FILE
     if not path.is_dir():
         raise InputError("no such run folder or checkpoint", path=path)
     for name in (f"{which}.pt", *WEIGHT_FILES):
@@ -109,6 +115,8 @@ def _one_line(exc: BaseException) -> str:
 def load_model(run_or_file: str | Path, *, which: str = "best",
                device: str | torch.device = "cpu") -> tuple[PhyPushEstimator, dict[str, Any]]:
     """(model in eval mode, checkpoint dict without the state) from a run folder or file."""
+    if is_model_folder(Path(run_or_file)):
+        return load_model_folder(run_or_file, device=device)
     path = resolve_weights(run_or_file, which)
     ckpt = load_checkpoint(path, map_location=device)
     try:
@@ -119,4 +127,72 @@ def load_model(run_or_file: str | Path, *, which: str = "best",
     model.to(device).eval()
     meta = {k: v for k, v in ckpt.items() if k not in ("state_dict",)}
     meta["path"] = str(path)
+    return model, meta
+
+
+# -- exported model folders ------------------------------------------------------------------------
+def is_model_folder(path: str | Path) -> bool:
+    return Path(path).is_dir() and (Path(path) / MODEL_INDEX).is_file()
+
+
+def _folder_json(folder: Path, name: str) -> Any:
+    path = folder / name
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"model folder lacks {name}", path=folder) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read {name}: {_one_line(exc)}", path=folder) from None
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks (model folders list one per file)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_model_folder(folder: str | Path, *, device: str | torch.device = "cpu"
+                      ) -> tuple[PhyPushEstimator, dict[str, Any]]:
+    """(model in eval mode, meta) of an exported model folder.
+
+    Only JSON and safetensors are read (a safetensors file is a JSON header plus raw tensor
+    bytes), so nothing in the folder can run code; every file listed in model.json must match its
+    sha256, and a file that is not what it claims is refused in one line."""
+    from safetensors.torch import load_file
+
+    folder = Path(folder)
+    index = _folder_json(folder, MODEL_INDEX)
+    if not isinstance(index, dict) or index.get("format") != FOLDER_FORMAT:
+        raise InputError(f"not a PhyPush model folder ({MODEL_INDEX} format is not {FOLDER_FORMAT})", path=folder)
+    sums = index.get("sha256") if isinstance(index.get("sha256"), dict) else {}
+    for name in (WEIGHTS_FILE, "model_config.json"):
+        if name not in sums:
+            raise InputError(f"{MODEL_INDEX} lists no sha256 of {name}", path=folder)
+    for name, digest in sums.items():
+        if not isinstance(name, str) or "/" in name or name.startswith(".") or not (folder / name).is_file():
+            raise InputError(f"{MODEL_INDEX} lists {name!r}, which is not a file of the folder", path=folder)
+        if sha256_file(folder / name) != digest:
+            raise InputError(f"{name} does not match its sha256 in {MODEL_INDEX} (changed or damaged)", path=folder)
+    weights = folder / WEIGHTS_FILE
+    try:
+        state = load_file(str(weights), device="cpu")
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error type for any bad header
+        raise InputError(f"cannot read weights (not a valid safetensors file: {_one_line(exc)})", path=weights) from exc
+    model_config = _folder_json(folder, "model_config.json")
+    try:
+        model = PhyPushEstimator(ModelConfig.from_dict(model_config))
+        model.load_state_dict(state)
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+        raise InputError(f"weights do not match model_config.json: {_one_line(exc)}", path=folder) from exc
+    model.to(device).eval()
+    run_config = _folder_json(folder, "run_config.json") if (folder / "run_config.json").is_file() else {}
+    metrics = _folder_json(folder, "metrics.json") if (folder / "metrics.json").is_file() else {}
+    meta = {"format": index.get("checkpoint_format", FORMAT), "model_config": model_config, "run_config": run_config,
+            "epoch": index.get("epoch"), "val": (metrics or {}).get("checkpoint_val", {}), "path": str(weights),
+            "license": index.get("license"), "dataset": index.get("dataset", {})}
     return model, meta

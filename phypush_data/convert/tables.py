@@ -20,6 +20,7 @@ from phypush_data.dataset.format import (
     window_columns,
 )
 from phypush_data.records import EventKind, PushRecord, PushStatus, SessionInfo
+from phypush_data.robot.randomization import SessionRobot, session_robot
 
 SAMPLES_SCHEMA = arrow_schema(SAMPLE_COLUMNS)
 EPISODES_SCHEMA = arrow_schema(EPISODE_COLUMNS)
@@ -189,6 +190,7 @@ def batch_tables(pushes: Sequence[PushRecord], session: SessionInfo, *, recordin
     cols["mask_coulomb"] = pa.array(coulomb)
     samples = pa.Table.from_arrays([cols[f.name] for f in SAMPLES_SCHEMA], schema=SAMPLES_SCHEMA)
     windows, episodes = [], []
+    robot = session_robot(session.settings)  # the simulated robot profile, read once per recording
     for k, push in enumerate(pushes):
         lo, hi = int(offsets[k]), int(offsets[k + 1])
         has_truth = truth is not None and push.truth is not None and len(push.truth) > 0
@@ -196,10 +198,20 @@ def batch_tables(pushes: Sequence[PushRecord], session: SessionInfo, *, recordin
         window, episode = _push_rows(push, session, ids[k], recording, recording_sha256, config, dt_s, v[lo:hi],
                                      a[lo:hi], coulomb[lo:hi], part, newton[lo:hi], units[k] is None, misaligned[k])
         episode["direction"] = [float(c) for c in directions[k]]
+        episode.update(_robot_columns(robot, push))
         if window is not None:
             windows.append(window)
         episodes.append(episode)
     return BatchTables(samples=samples, lengths=[int(m) for m in lengths], windows=windows, episodes=episodes)
+
+
+def _robot_columns(robot: SessionRobot | None, push: PushRecord) -> dict[str, Any]:
+    """The profile columns of an episode: the session's profile, and the push's drawn values
+    (null for a push at the profile, a real push, or an older recording)."""
+    drawn = [{"name": v.name, "value": float(v.value), "unit": v.unit} for v in push.header.randomized]
+    return {"robot_profile": robot.profile_name if robot else None,
+            "robot_profile_id": robot.profile_id if robot else None,
+            "randomized": drawn or None}
 
 
 def _push_rows(push: PushRecord, session: SessionInfo, eid: str, recording: str, recording_sha256: str,

@@ -19,6 +19,7 @@ from phypush_data.dataset.manifest import sha256_file
 from phypush_data.dataset.stats import Summary, merge_all, summarize
 from phypush_data.dataset.storage import RowGroupWriter, write_table
 from phypush_data.errors import PhyPushError
+from phypush_data.robot.randomization import session_robot
 
 PARTS_DIR = ".parts"
 
@@ -67,10 +68,14 @@ class TaskResult:
 
 
 def _session_dict(session) -> dict:
-    return {"source": session.source.value, "robot": session.robot_model, "controller": session.controller,
-            "lab": session.lab, "sample_rate_hz": session.sample_rate_hz,
-            "recording_format_version": session.format_version,
-            "recorded_with": session.software_version}
+    d = {"source": session.source.value, "robot": session.robot_model, "controller": session.controller,
+         "lab": session.lab, "sample_rate_hz": session.sample_rate_hz,
+         "recording_format_version": session.format_version,
+         "recorded_with": session.software_version}
+    robot = session_robot(session.settings)  # a simulated session's profile (name, id, values)
+    if robot is not None:
+        d.update(robot.to_dict())
+    return d
 
 
 def run_task(task: Task) -> TaskResult:

@@ -13,7 +13,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from phypush_data.dataset import card, manifest, stats
+from phypush_data.dataset import card, croissant, manifest, stats
 from phypush_data.dataset.dataset import conform, counts_of
 from phypush_data.dataset.format import (
     CARD_PATH,
@@ -107,7 +107,9 @@ def finish(staging: Path, episodes: pl.DataFrame, parts: Parts, *, rules: SplitR
     }
     write_text(staging / INFO_PATH, dumps_json(info))
     write_text(staging / CARD_PATH, card.render(info, stats_doc))
-    entries = manifest.build_manifest(staging, known=parts.known_checksums)
+    # croissant.json before the manifest, so it is checksummed too; its sha256s are reused
+    hashed = croissant.write(staging, info, known=parts.known_checksums)
+    entries = manifest.build_manifest(staging, known={**parts.known_checksums, **hashed})
     return manifest.write_manifest(staging, entries)
 
 

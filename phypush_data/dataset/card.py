@@ -30,6 +30,39 @@ def _features_table(features: dict[str, dict[str, Any]]) -> str:
     return _table(["column", "dtype", "shape", "unit", "frame", "meaning"], rows)
 
 
+def robot_profiles(sources: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The distinct robot profiles of the source recordings (info.json ``sources``), in order of
+    first appearance: name, id, how many recordings, and the randomizations used with it."""
+    out: dict[str, dict[str, Any]] = {}
+    for s in sources:
+        prof = s.get("robot_profile")
+        if not isinstance(prof, dict):
+            continue
+        key = str(prof.get("id"))
+        entry = out.setdefault(key, {"name": prof.get("name"), "id": prof.get("id"), "recordings": 0,
+                                     "randomizations": []})
+        entry["recordings"] += 1
+        rand = s.get("randomization")
+        if isinstance(rand, dict):
+            label = f"{rand.get('name')} ({rand.get('id')})"
+            if label not in entry["randomizations"]:
+                entry["randomizations"].append(label)
+    return list(out.values())
+
+
+def _profiles_text(sources: list[dict[str, Any]]) -> str:
+    profiles = robot_profiles(sources)
+    if not profiles:
+        return "- Robot profile: none recorded (real recordings, or simulated before profiles existed)."
+    parts = []
+    for p in profiles:
+        rand = ("randomized with " + ", ".join(p["randomizations"])) if p["randomizations"] else "not randomized"
+        parts.append(f"`{p['name']}` (id {p['id']}, {p['recordings']} recordings, {rand})")
+    return ("- Robot profile(s) of the simulated recordings: " + "; ".join(parts) + ". Each source in "
+            "`meta/info.json` carries its profile's values; episodes carry `robot_profile`, `robot_profile_id` "
+            "and the per-push `randomized` draws.")
+
+
 def render(info: dict[str, Any], stats: dict[str, Any] | None = None) -> str:
     counts = info.get("counts", {})
     window = info.get("window", {})
@@ -57,6 +90,7 @@ def render(info: dict[str, Any], stats: dict[str, Any] | None = None) -> str:
         f"{counts.get('invalid', 0)} without: {invalid_text}), {counts.get('samples', 0)} samples.",
         f"- Sources: {', '.join(f'{k}: {v}' for k, v in counts.get('episodes_by_source', {}).items()) or 'none'}; "
         f"robots: {', '.join(robots) or '–'}; labs: {', '.join(labs) or '–'}; {len(sources)} recordings.",
+        _profiles_text(sources),
         f"- Sample rate(s): {', '.join(str(r) for r in info.get('sample_rates_hz', [])) or '–'} Hz.",
         f"- Licence: {info.get('license') or 'unspecified'}.",
         "",

@@ -4,6 +4,10 @@ Format versions are semantic, ``MAJOR.MINOR.PATCH``:
 PATCH = same data and layout (a fix in how a file is described), MINOR = fields added (older
 readers ignore them, newer readers fill them with nulls when reading an older dataset),
 MAJOR = data or layout changed (readers refuse it and say how to migrate).
+
+History: 1.0.0 the first format. 1.1.0 episodes gain ``robot_profile``, ``robot_profile_id`` and
+``randomized`` (the simulated robot profile and each push's domain-randomization draws); a 1.0
+dataset reads with them null.
 """
 from __future__ import annotations
 
@@ -19,7 +23,7 @@ from phypush_data.dataset.paths import optional_file
 from phypush_data.errors import DatasetError, InputError, VersionError
 
 FORMAT_NAME = "phypush-dataset"
-FORMAT_VERSION = "1.0.0"
+FORMAT_VERSION = "1.1.0"
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 CARD_PATH = "README.md"
@@ -69,6 +73,8 @@ def _dtype_and_shape(dtype: pa.DataType) -> tuple[str, list[int]]:
 
 _F64, _F32, _I32, _I64, _STR, _BOOL = pa.float64(), pa.float32(), pa.int32(), pa.int64(), pa.string(), pa.bool_()
 PUSH_AXIS = "push_axis (component along the push direction, world frame)"
+# One value a randomized push drew (PushHeader.randomized): each row a list of these.
+RANDOMIZED_TYPE = pa.list_(pa.struct([pa.field("name", _STR), pa.field("value", _F64), pa.field("unit", _STR)]))
 
 SAMPLE_COLUMNS: tuple[Column, ...] = (
     Column("episode_id", _STR, nullable=False, description="push this sample belongs to"),
@@ -141,6 +147,13 @@ EPISODE_COLUMNS: tuple[Column, ...] = (
     Column("commanded_speed_mps", _F64, "m/s", nullable=False, description="|commanded EE velocity|"),
     Column("direction", pa.list_(_F64, 3), "", "world", nullable=False, description="unit push direction"),
     Column("seed", _I64, description="simulation seed"),
+    Column("robot_profile", _STR, description="name of the robot profile the push was simulated with "
+                                              "(null for real pushes and recordings made before profiles)"),
+    Column("robot_profile_id", _STR, description="content id of that profile (RobotProfile.content_id; "
+                                                 "info.json sources carry its values)"),
+    Column("randomized", RANDOMIZED_TYPE, description="domain randomization: the values this push drew "
+           "(name, value, unit; vectors as name[i], 0-based), then the sensor-noise model when noise was "
+           "added; null for a push at its profile, a real push or an older recording"),
     Column("sample_rate_hz", _F64, "Hz", nullable=False, description="nominal sample rate"),
     Column("n_samples", _I32, "sample", nullable=False, description="samples in the per-sample table"),
     Column("status", _STR, nullable=False, description="ok | failed (as recorded)"),

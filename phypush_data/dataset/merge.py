@@ -4,8 +4,10 @@
   shapes or alignments cannot be pooled).
 - Episode ids are stable (derived from the source recording's sha256 and push id), so they stay
   unique: a push present in two inputs (same recording bytes) is kept once, from the first input.
-- Each push keeps its lab and robot and gains ``origin_dataset_id`` (the content id of the input
-  it came from, unless it already had one from an earlier merge).
+- Each push keeps its lab, robot, robot profile (``robot_profile``/``_id``, ``randomized``) and gains
+  ``origin_dataset_id`` (the content id of the input it came from, unless it already had one from an
+  earlier merge). Each source recording keeps its profile's name, id and values in ``sources``;
+  profiles are never pooled or refused, and the history lists each input's profiles.
 - Domains and splits are re-derived over the union with one rule set (grouped, so no push or group
   lands in two splits); stats, manifest and card are rewritten.
 """
@@ -21,6 +23,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from phypush_data.dataset.assembly import SAMPLE_STATS, Parts, finish, summarize_files
+from phypush_data.dataset.card import robot_profiles
 from phypush_data.dataset.dataset import Dataset, open_dataset, reading_tables
 from phypush_data.dataset.format import (
     FORMAT_VERSION,
@@ -169,8 +172,11 @@ def merge(inputs: Iterable[str | Path], out: str | Path, *, rules: SplitRules | 
                       window_summaries=summarize_files(staging, windows_files, win_cols),
                       n_samples=n_samples, settings=settings, known_checksums=known)
         merged_rules = rules or SplitRules.from_dict(datasets[0].info["splits"])
+        # each input's robot profiles (its sources keep theirs, values included: nothing is pooled)
         inputs_doc = [{"content_id": cid, "name": ds.info.get("name", ""), "format_version": ds.format_version,
-                       "episodes": int(ds.info.get("counts", {}).get("episodes", 0))}
+                       "episodes": int(ds.info.get("counts", {}).get("episodes", 0)),
+                       "robot_profiles": [{"name": p["name"], "id": p["id"]}
+                                          for p in robot_profiles(ds.info.get("sources", []))]}
                       for ds, cid in zip(datasets, ids)]
         new_id = finish(staging, episodes, parts, rules=merged_rules,
                         name=name if name is not None else target.name,

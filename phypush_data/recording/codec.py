@@ -14,6 +14,7 @@ from phypush_data.records import (
     Labels,
     MassSource,
     MuSource,
+    NamedValue,
     ObjectGeometry,
     ObjectTruthSamples,
     PushEvent,
@@ -66,7 +67,8 @@ def header_to_pb(h: PushHeader) -> push_pb2.PushHeader:
         push_id=h.push_id, object_id=h.object_id,
         object=push_pb2.ObjectGeometry(shape=h.geometry.shape, size_m=h.geometry.size_m),
         surface_id=h.surface_id, commanded_speed_mps=h.commanded_speed_mps, direction=h.direction,
-        labels=labels, seed=h.seed or 0, has_seed=h.seed is not None, notes=h.notes)
+        labels=labels, seed=h.seed or 0, has_seed=h.seed is not None, notes=h.notes,
+        randomized=[push_pb2.NamedValue(name=v.name, value=v.value, unit=v.unit) for v in h.randomized])
 
 
 def header_from_pb(msg: push_pb2.PushHeader) -> PushHeader:
@@ -82,7 +84,9 @@ def header_from_pb(msg: push_pb2.PushHeader) -> PushHeader:
         push_id=msg.push_id, object_id=msg.object_id,
         geometry=ObjectGeometry(msg.object.shape, tuple(msg.object.size_m)), surface_id=msg.surface_id,
         commanded_speed_mps=msg.commanded_speed_mps, direction=tuple(msg.direction), labels=labels,
-        seed=msg.seed if msg.has_seed else None, notes=msg.notes)
+        seed=msg.seed if msg.has_seed else None, notes=msg.notes,
+        # format 1.0 files have no field 11: they read as ()
+        randomized=tuple(NamedValue(v.name, v.value, v.unit) for v in msg.randomized))
 
 
 def event_to_pb(push_id: int, e: PushEvent, *, status: PushStatus | None = None,

@@ -7,6 +7,7 @@ from pathlib import Path
 from phypush_data.recording import channels
 from phypush_data.recording.limits import DEFAULT_LIMITS, ReadLimits
 from phypush_data.recording.reader import Recording, read_recording
+from phypush_data.robot.randomization import session_robot
 
 
 def _labels(push) -> dict:
@@ -40,17 +41,26 @@ def describe_recording(path: str | Path, *, limits: ReadLimits = DEFAULT_LIMITS)
     integrity = asdict(rec.integrity)
     integrity["incomplete_push_ids"] = list(rec.integrity.incomplete_push_ids)
     integrity["problems"] = list(rec.integrity.problems)
+    robot = session_robot(rec.session.settings)
+    n_randomized = sum(1 for p in rec.pushes if p.header.randomized)
     return {
         "path": str(path), "kind": "recording",
         "session": {"robot_model": rec.session.robot_model, "controller": rec.session.controller,
                     "source": rec.session.source.value, "sample_rate_hz": rec.session.sample_rate_hz,
                     "format_version": rec.session.format_version,
-                    "software_version": rec.session.software_version, "lab": rec.session.lab},
+                    "software_version": rec.session.software_version, "lab": rec.session.lab,
+                    # the simulated robot profile (None for real sessions and older recordings)
+                    "robot_profile": None if robot is None else {"name": robot.profile_name, "id": robot.profile_id},
+                    "randomization": None if robot is None or robot.randomization_name is None else
+                    {"name": robot.randomization_name, "id": robot.randomization_id,
+                     "sensor_noise": robot.sensor_noise},
+                    "randomized_pushes": n_randomized},
         "channels": chans, "time_span_s": span_s, "pushes": len(rec.pushes),
         "failed_pushes": sum(1 for p in rec.pushes if p.status is not None and p.status.value == "failed"),
         "push_list": [{"push_id": p.header.push_id, "object": p.header.object_id, "surface": p.header.surface_id,
                        "samples": len(p.ee), "status": p.status.value if p.status else None,
-                       "failure_reason": p.failure_reason, "quality_flags": list(p.quality_flags), **_labels(p)}
+                       "failure_reason": p.failure_reason, "quality_flags": list(p.quality_flags), **_labels(p),
+                       "randomized": [{"name": v.name, "value": v.value, "unit": v.unit} for v in p.header.randomized]}
                       for p in rec.pushes],
         "integrity": integrity,
     }

@@ -244,7 +244,8 @@ def session_info(config: GenerateConfig, shard: int) -> SessionInfo:
         controller=("cartesian_velocity_to_joint_impedance_100hz" if panda else "velocity_servo"),
         sample_rate_hz=100.0, source=Source.SIM, lab="mujoco",
         notes=(f"simulated pushes {ids.start}..{ids.stop - 1}, scene {push.scene.value}, contact "
-               f"{push.contact.value}, seed {config.seed}"),
+               f"{push.contact.value}, seed {config.seed}"
+               + (f", randomized ({push.randomization.name})" if push.randomization is not None else "")),
         settings=settings)
 
 

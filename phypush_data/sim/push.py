@@ -16,6 +16,11 @@ before profiles bit for bit:
   controller (which uses positions only) and the object's signals are unchanged;
 - ``speed_scale``: the arm moves at scale × the commanded speed (steady start included), while the
   recorded command stays the nominal one, as a real robot's log shows what it was asked to do.
+
+Domain randomization (``PushConfig.randomization``, ``robot/randomization.py``) draws per push:
+``sample_push_params`` adds the push's ``Draw`` (from its own stream, so the labels are those of
+a plain run), and ``randomize.py`` applies it inside the same batch. Without it nothing of that
+path runs: plain pushes stay noise-free and bit-identical.
 """
 from __future__ import annotations
 
@@ -28,7 +33,8 @@ import numpy as np
 
 from phypush_data.errors import InputError
 from phypush_data.robot.profile import RobotProfile, default_profile
-from phypush_data.sim import signals
+from phypush_data.robot.randomization import Draw, Randomization
+from phypush_data.sim import randomize, signals
 from phypush_data.sim.controller import CartesianGains, joint_velocity_command
 from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene, SceneKind, load_scene
 from phypush_data.sim.signals import SimulatedPush
@@ -67,6 +73,8 @@ class PushConfig:
     tip_angle_deg: float = 10.0  # cube tilt that counts as tipping over
     # The robot's physics (phypush_data.robot); serialised by value, so a recording carries it.
     profile: RobotProfile = field(default_factory=default_profile)
+    # Per-push domain randomization around the profile; None: every push at the profile, no noise.
+    randomization: Randomization | None = None
 
     def __post_init__(self) -> None:
         for name in ("mass_range_kg", "mu_range"):
@@ -78,9 +86,16 @@ class PushConfig:
             raise InputError(f"speed must be in (0, 0.5] m/s, got {self.speed_mps}")
         if not isinstance(self.profile, RobotProfile):
             raise InputError(f"profile must be a RobotProfile, got {type(self.profile).__name__}")
+        if self.randomization is not None:
+            if not isinstance(self.randomization, Randomization):
+                raise InputError(f"randomization must be a Randomization, got {type(self.randomization).__name__}")
+            scene = load_scene(self.scene, self.contact, self.profile)
+            self.randomization.check(self.profile, cube_edge_m=scene.cube_edges_m[0],
+                                     has_arm=self.scene is SceneKind.PANDA)
         if self.duration_s is None:
             scene = load_scene(self.scene, self.contact, self.profile)
-            object.__setattr__(self, "duration_s", auto_duration_s(scene, self.actual_speed_mps))
+            needed = _samples_needed(scene, self.slowest_speed_mps, self.extra_contact_delay_s(scene))
+            object.__setattr__(self, "duration_s", round(needed * SAMPLE_PERIOD_S, 6))
         if self.duration_s <= 0:
             raise InputError(f"duration must be positive, got {self.duration_s} s")
         if self.pusher_mu is not None and self.pusher_mu < 0:
@@ -90,6 +105,22 @@ class PushConfig:
     def actual_speed_mps(self) -> float:
         """The speed the arm really moves at: commanded × the profile's speed_scale."""
         return self.speed_mps * self.profile.get("speed_scale")
+
+    @property
+    def slowest_speed_mps(self) -> float:
+        """The slowest speed a push of this config moves at (the randomized speed_scale's low end)."""
+        if self.randomization is None:
+            return self.actual_speed_mps
+        return self.speed_mps * self.randomization.bounds("speed_scale", self.profile.get("speed_scale"))[0]
+
+    def extra_contact_delay_s(self, scene: Scene) -> float:
+        """How much later than the scene's cube the smallest randomized cube is touched (its near
+        face is farther: the centre stays), at the slowest speed."""
+        if self.randomization is None:
+            return 0.0
+        h0 = float(scene.cube_half_size_m[0])
+        h_min = self.randomization.bounds("cube_edge_m", 2 * h0)[0] / 2
+        return max(0.0, h0 - h_min) / self.slowest_speed_mps
 
     @property
     def n_samples(self) -> int:
@@ -104,6 +135,10 @@ class PushConfig:
         d.update(scene=self.scene.value, contact=self.contact.value,
                  mass_range_kg=list(self.mass_range_kg), mu_range=list(self.mu_range),
                  gains=self.gains.to_dict(), profile=self.profile.to_dict())
+        if self.randomization is None:
+            d.pop("randomization")  # a plain config's dict (and so its shards) stays as before
+        else:
+            d["randomization"] = self.randomization.to_dict()
         return d
 
     @classmethod
@@ -115,6 +150,8 @@ class PushConfig:
         # a config written before profiles existed has none: it was simulated at the MJCF's values,
         # which the shipped default reproduces until a calibration replaces it
         d["profile"] = RobotProfile.from_dict(d["profile"]) if "profile" in d else default_profile()
+        if d.get("randomization") is not None:
+            d["randomization"] = Randomization.from_dict(d["randomization"])
         return cls(**d)
 
 
@@ -126,15 +163,22 @@ class PushParams:
     mass_kg: float
     mu: float
     cube_offset_m: float = 0.0  # along the push axis
+    randomized: Draw | None = None  # domain randomization: what this push drew; None: the profile
 
 
 def sample_push_params(config: PushConfig, seed: int, push_id: int) -> PushParams:
-    """Labels of push ``push_id``: a fresh generator from SeedSequence([seed, push_id])."""
+    """Labels of push ``push_id``: a fresh generator from SeedSequence([seed, push_id]). With
+    ``config.randomization``, its draw comes from separate streams (robot/randomization.py), so
+    the labels do not change."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(push_id)]))
     mass = float(rng.uniform(*config.mass_range_kg))
     mu = float(rng.uniform(*config.mu_range))
     offset = float(rng.uniform(0.0, config.speed_mps * SAMPLE_PERIOD_S)) if config.phase_jitter else 0.0
-    return PushParams(push_id=int(push_id), mass_kg=mass, mu=mu, cube_offset_m=offset)
+    draw = None
+    if config.randomization is not None:
+        edge = load_scene(config.scene, config.contact, config.profile).cube_edges_m[0]
+        draw = config.randomization.draw(config.profile, seed, push_id, cube_edge_m=edge)
+    return PushParams(push_id=int(push_id), mass_kg=mass, mu=mu, cube_offset_m=offset, randomized=draw)
 
 
 def nominal_contact_s(scene: Scene, speed_mps: float) -> float:
@@ -145,8 +189,11 @@ def nominal_contact_s(scene: Scene, speed_mps: float) -> float:
     return gap_m / speed_mps
 
 
-def _samples_needed(scene: Scene, speed_mps: float) -> int:
-    return int(np.ceil(nominal_contact_s(scene, speed_mps) / SAMPLE_PERIOD_S - 1e-9)) + _SAMPLES_AFTER_CONTACT
+def _samples_needed(scene: Scene, speed_mps: float, extra_s: float = 0.0) -> int:
+    contact_s = nominal_contact_s(scene, speed_mps)
+    if extra_s:  # only a randomized config adds a term: a plain one keeps today's arithmetic
+        contact_s += extra_s
+    return int(np.ceil(contact_s / SAMPLE_PERIOD_S - 1e-9)) + _SAMPLES_AFTER_CONTACT
 
 
 def auto_duration_s(scene: Scene, speed_mps: float) -> float:
@@ -155,7 +202,7 @@ def auto_duration_s(scene: Scene, speed_mps: float) -> float:
 
 
 def check_duration(scene: Scene, config: PushConfig) -> None:
-    needed = _samples_needed(scene, config.actual_speed_mps)
+    needed = _samples_needed(scene, config.slowest_speed_mps, config.extra_contact_delay_s(scene))
     if config.n_samples < needed:
         raise InputError(
             f"a {config.duration_s} s push at {config.speed_mps} m/s ends before the 60-sample "
@@ -197,16 +244,28 @@ def _filter_gain(tau_s: float, timestep_s: float) -> float | None:
     return None if tau_s <= 0 else float(-np.expm1(-timestep_s / tau_s))
 
 
-def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread: int) -> _Rollout:
+def _batch_draws(scene: Scene, config: PushConfig, params: Sequence[PushParams]) -> randomize.BatchDraws | None:
+    if all(p.randomized is None for p in params):
+        return None
+    return randomize.batch_draws(scene, config.profile, [p.randomized for p in params])
+
+
+def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread: int,
+         bd: randomize.BatchDraws | None = None) -> _Rollout:
     n, n_samples = len(params), config.n_samples
     substeps = int(round(SAMPLE_PERIOD_S / scene.timestep_s))
     model = scene.model
     batch = scene.new_batch(n, nthread)
-    scene.apply_labels(batch, np.array([p.mass_kg for p in params]), np.array([p.mu for p in params]),
-                       config.pusher_mu)
+    mass_kg = np.array([p.mass_kg for p in params])
+    scene.apply_labels(batch, mass_kg, np.array([p.mu for p in params]), config.pusher_mu)
     v_nominal, v_actual = config.speed_mps, config.actual_speed_mps
+    if bd is not None:
+        randomize.apply_model(scene, batch, bd, mass_kg)
     scene.set_initial_state(batch, v_actual, np.array([p.cube_offset_m for p in params]),
                             config.gains.damping_m)
+    v_push = np.full(n, v_actual) if bd is None else v_nominal * bd.speed_scale
+    if bd is not None:
+        randomize.set_start_state(scene, batch, bd, v_push, config.gains.damping_m)
     qpos, qvel, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
     nq_cube = 7 if scene.mode is ContactMode.CONTACT else 3
     nv_cube = 6 if scene.mode is ContactMode.CONTACT else 3
@@ -225,6 +284,10 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
     sent: list[np.ndarray] = []
     control = np.empty((n, substeps, model.nu)) if delayed else None
     alpha = _filter_gain(config.profile.get("measurement_filter_s"), scene.timestep_s)
+    if bd is not None:  # per-simulation latency and filter
+        delayed = bool((bd.delay_steps > 0).any())
+        sent_all = np.empty((n_samples, n, model.nu))
+        alpha = bd.filter_alpha if bd.any_filter else None
     if alpha is not None:
         record += ("qvel",)
         out["qvel"] = np.empty((n, substeps, model.nv))
@@ -237,9 +300,10 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         cube_qvel=np.empty((n, n_samples + 1, nv_cube)), push_force=np.zeros((n, n_samples, 3)),
         table_force=np.zeros((n, n_samples, 3)), cube_qfrc=np.zeros((n, n_samples, 3)),
         touched=np.zeros((n, n_samples), bool), unstable=np.zeros(n, bool))
-    v_push = np.full(n, v_actual)
     # the command recorded is the nominal one; only the motion carries the speed error
-    cmd_offset = (v_nominal - v_actual) * np.concatenate([PUSH_DIRECTION, np.zeros(3)])
+    axis6 = np.concatenate([PUSH_DIRECTION, np.zeros(3)])
+    cmd_offset = (v_nominal - v_actual) * axis6 if bd is None else (v_nominal - v_push)[:, None] * axis6
+    offset_cmd = v_actual != v_nominal or bd is not None
     pusher, table = scene.pusher_on_cube, scene.table_on_cube
     for k in range(n_samples + 1):
         q = qpos[:, scene.robot_qpos].copy()
@@ -252,7 +316,7 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         else:  # slider: the servo's set-point is the push speed
             cmd = v_push[:, None]
             cmd_twist = np.concatenate([v_push[:, None] * PUSH_DIRECTION, np.zeros((n, 3))], axis=1)
-        if v_actual != v_nominal:
+        if offset_cmd:
             cmd_twist = cmd_twist + cmd_offset
         if k > 0:  # sample k−1 closes period k−1
             j = k - 1
@@ -268,6 +332,10 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
             if not delayed:
                 ctrl[:] = np.where(finite[:, None], cmd, 0.0)
                 batch.rollout(substeps, record=record, out=out)
+            elif bd is not None:
+                sent_all[k] = np.where(finite[:, None], cmd, 0.0)
+                batch.rollout(substeps, control=randomize.delayed_control(sent_all, k, bd.delay_steps, substeps),
+                              control_spec=int(mujoco.mjtState.mjSTATE_CTRL), record=record, out=out)
             else:
                 sent.append(np.where(finite[:, None], cmd, 0.0))
                 control[:, :delay_split] = sent[max(0, k - delay_periods - 1)][:, None]
@@ -277,9 +345,14 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
         except mujoco.batch.SimulationError as exc:
             r.unstable[exc.ids] = True
         r.unstable |= batch.warning[:, :, 1].sum(axis=1) > warnings_before
-        if alpha is not None:
+        if alpha is not None and bd is None:
             for step_qvel in np.moveaxis(out["qvel"][:, :, scene.robot_dof], 1, 0):
                 qd_reported += alpha * (step_qvel - qd_reported)
+        elif alpha is not None:  # per simulation; unfiltered ones report the true speed
+            filtered = np.isfinite(alpha)[:, None]
+            gain = np.where(filtered, alpha[:, None], 0.0)
+            for step_qvel in np.moveaxis(out["qvel"][:, :, scene.robot_dof], 1, 0):
+                qd_reported = np.where(filtered, qd_reported + gain * (step_qvel - qd_reported), step_qvel)
         sensors = out["sensordata"]
         r.touched[:, k] = (sensors[:, :, pusher.found] > 0).any(axis=1)
         r.push_force[:, k] = sensors[:, :, pusher.force].mean(axis=1)
@@ -298,7 +371,10 @@ def simulate_pushes(config: PushConfig, params: Sequence[PushParams], *, seed: i
         return []
     scene = load_scene(config.scene, config.contact, config.profile)
     check_duration(scene, config)
-    rollout = _run(scene, config, params, nthread)
+    bd = _batch_draws(scene, config, params)
+    rollout = _run(scene, config, params, nthread, bd)
+    if bd is not None:  # what the robot reports: noise on the measured EE velocity only
+        randomize.add_sensor_noise(rollout.ee_twist, bd)
     return [signals.build_push(scene, config, p, rollout, i, seed=seed,
                                sample_period_s=SAMPLE_PERIOD_S, sample_period_ns=SAMPLE_PERIOD_NS,
                                window=(WINDOW_PRE_CONTACT, WINDOW_SAMPLES))

@@ -19,6 +19,7 @@ from phypush_data.records import (
     Labels,
     MassSource,
     MuSource,
+    NamedValue,
     ObjectGeometry,
     ObjectTruthSamples,
     PushEvent,
@@ -49,7 +50,7 @@ _MAX_CUBE_SPEED_MPS = 1.0  # a cube pushed at 0.08 m/s never gets near this unle
 _MAX_EE_OFF_LINE_M = 0.02  # the controller holds the push line within millimetres
 
 
-def _cube_state(scene: Scene, qpos: np.ndarray, qvel: np.ndarray):
+def _cube_state(scene: Scene, qpos: np.ndarray, qvel: np.ndarray, lift_m: float = 0.0):
     """World-frame CoM position, orientation (x, y, z, w), linear and angular velocity."""
     if scene.mode is ContactMode.CONTACT:
         pos, quat_wxyz = qpos[:, :3], qpos[:, 3:7]
@@ -58,7 +59,8 @@ def _cube_state(scene: Scene, qpos: np.ndarray, qvel: np.ndarray):
         ang = (rot @ qvel[:, 3:6, None])[..., 0]
         return pos, quat_wxyz[:, [1, 2, 3, 0]] / np.linalg.norm(quat_wxyz, axis=1, keepdims=True), qvel[:, :3], ang, rot
     n = len(qpos)
-    pos = scene.cube_start_m + np.column_stack([qpos[:, 0], qpos[:, 1], np.zeros(n)])
+    # lift_m: a randomized cube's body is seated higher or lower by its half-edge change
+    pos = scene.cube_start_m + np.column_stack([qpos[:, 0], qpos[:, 1], np.full(n, lift_m)])
     yaw = qpos[:, 2]
     quat = np.column_stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)])
     lin = np.column_stack([qvel[:, 0], qvel[:, 1], np.zeros(n)])
@@ -115,7 +117,12 @@ def build_push(scene: Scene, config, params, r, i: int, *, seed: int | None, sam
     t_start_ns = int(params.push_id) * config.push_spacing_ns
     t_ns = t_start_ns + sample_period_ns * np.arange(1, n_samples + 1, dtype=np.int64)
 
-    pos, quat, lin, ang, rot = _cube_state(scene, r.cube_qpos[i], r.cube_qvel[i])
+    draw = getattr(params, "randomized", None)
+    edges = scene.cube_edges_m
+    if draw is not None and draw.cube_edge_m is not None:
+        edges = (float(draw.cube_edge_m),) * 3
+    lift_m = (edges[2] - scene.cube_edges_m[2]) / 2 if scene.mode is ContactMode.PLANAR else 0.0
+    pos, quat, lin, ang, rot = _cube_state(scene, r.cube_qpos[i], r.cube_qvel[i], lift_m)
     acc = np.diff(lin, axis=0) / sample_period_s  # mean over each period (see module doc)
     friction, normal, net = _object_forces(scene, params.mass_kg, r.push_force[i], r.table_force[i], r.cube_qfrc[i])
     truth = ObjectTruthSamples(
@@ -138,10 +145,11 @@ def build_push(scene: Scene, config, params, r, i: int, *, seed: int | None, sam
     surface = "sim_table" if scene.mode is ContactMode.CONTACT else "sim_planar"
     header = PushHeader(
         push_id=int(params.push_id), object_id=OBJECT_ID,
-        geometry=ObjectGeometry("box", scene.cube_edges_m), surface_id=surface,
+        geometry=ObjectGeometry("box", edges), surface_id=surface,
         commanded_speed_mps=float(config.speed_mps), direction=tuple(float(x) for x in PUSH_DIRECTION),
         labels=Labels(float(params.mass_kg), MassSource.SIMULATION, float(params.mu), MuSource.SIMULATION),
         seed=seed, notes=f"scene={scene.kind.value} contact={scene.mode.value} "
-                         f"cube_offset_m={params.cube_offset_m:.6g}")
+                         f"cube_offset_m={params.cube_offset_m:.6g}",
+        randomized=() if draw is None else tuple(NamedValue(*v) for v in draw.values))
     return SimulatedPush(header=header, t_start_ns=t_start_ns, ee=ee, truth=truth, events=events,
                          contact_index=contact_index, failure_reason=reason, quality_flags=flags)

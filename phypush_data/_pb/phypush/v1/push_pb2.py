@@ -24,29 +24,31 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x15phypush/v1/push.proto\x12\nphypush.v1\"/\n\x0eObjectGeometry\x12\r\n\x05shape\x18\x01 \x01(\t\x12\x0e\n\x06size_m\x18\x02 \x03(\x01\"L\n\x12InclineMeasurement\x12\x11\n\ttheta_deg\x18\x01 \x01(\x01\x12\x12\n\ndistance_m\x18\x02 \x01(\x01\x12\x0f\n\x07times_s\x18\x03 \x03(\x01\"\xac\x01\n\x06Labels\x12\x0f\n\x07mass_kg\x18\x01 \x01(\x01\x12+\n\x0bmass_source\x18\x02 \x01(\x0e\x32\x16.phypush.v1.MassSource\x12\n\n\x02mu\x18\x03 \x01(\x01\x12\'\n\tmu_source\x18\x04 \x01(\x0e\x32\x14.phypush.v1.MuSource\x12/\n\x07incline\x18\x05 \x01(\x0b\x32\x1e.phypush.v1.InclineMeasurement\"\xf3\x01\n\nPushHeader\x12\x0f\n\x07push_id\x18\x01 \x01(\r\x12\x11\n\tobject_id\x18\x02 \x01(\t\x12*\n\x06object\x18\x03 \x01(\x0b\x32\x1a.phypush.v1.ObjectGeometry\x12\x12\n\nsurface_id\x18\x04 \x01(\t\x12\x1b\n\x13\x63ommanded_speed_mps\x18\x05 \x01(\x01\x12\x11\n\tdirection\x18\x06 \x03(\x01\x12\"\n\x06labels\x18\x07 \x01(\x0b\x32\x12.phypush.v1.Labels\x12\x0c\n\x04seed\x18\x08 \x01(\x04\x12\x10\n\x08has_seed\x18\t \x01(\x08\x12\r\n\x05notes\x18\n \x01(\t\"\xd5\x01\n\tPushEvent\x12\x0f\n\x07push_id\x18\x01 \x01(\r\x12#\n\x04kind\x18\x02 \x01(\x0e\x32\x15.phypush.v1.EventKind\x12&\n\x06status\x18\x03 \x01(\x0e\x32\x16.phypush.v1.PushStatus\x12\x16\n\x0e\x66\x61ilure_reason\x18\x04 \x01(\t\x12\x15\n\rquality_flags\x18\x05 \x03(\t\x12\x14\n\x0csample_index\x18\x06 \x01(\x03\x12\x15\n\rwindow_length\x18\x07 \x01(\x03\x12\x0e\n\x06\x64\x65tail\x18\x08 \x01(\t*X\n\nMassSource\x12\x17\n\x13MASS_SOURCE_UNKNOWN\x10\x00\x12\x1a\n\x16MASS_SOURCE_SIMULATION\x10\x01\x12\x15\n\x11MASS_SOURCE_SCALE\x10\x02*g\n\x08MuSource\x12\x15\n\x11MU_SOURCE_UNKNOWN\x10\x00\x12\x18\n\x14MU_SOURCE_SIMULATION\x10\x01\x12\x15\n\x11MU_SOURCE_INCLINE\x10\x02\x12\x13\n\x0fMU_SOURCE_OTHER\x10\x03*h\n\tEventKind\x12\x1a\n\x16\x45VENT_KIND_UNSPECIFIED\x10\x00\x12\x0e\n\nPUSH_START\x10\x01\x12\x0b\n\x07\x43ONTACT\x10\x02\x12\x0c\n\x08PUSH_END\x10\x03\x12\x14\n\x10REFERENCE_WINDOW\x10\x04*G\n\nPushStatus\x12\x1b\n\x17PUSH_STATUS_UNSPECIFIED\x10\x00\x12\x0b\n\x07PUSH_OK\x10\x01\x12\x0f\n\x0bPUSH_FAILED\x10\x02\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x15phypush/v1/push.proto\x12\nphypush.v1\"/\n\x0eObjectGeometry\x12\r\n\x05shape\x18\x01 \x01(\t\x12\x0e\n\x06size_m\x18\x02 \x03(\x01\"L\n\x12InclineMeasurement\x12\x11\n\ttheta_deg\x18\x01 \x01(\x01\x12\x12\n\ndistance_m\x18\x02 \x01(\x01\x12\x0f\n\x07times_s\x18\x03 \x03(\x01\"\xac\x01\n\x06Labels\x12\x0f\n\x07mass_kg\x18\x01 \x01(\x01\x12+\n\x0bmass_source\x18\x02 \x01(\x0e\x32\x16.phypush.v1.MassSource\x12\n\n\x02mu\x18\x03 \x01(\x01\x12\'\n\tmu_source\x18\x04 \x01(\x0e\x32\x14.phypush.v1.MuSource\x12/\n\x07incline\x18\x05 \x01(\x0b\x32\x1e.phypush.v1.InclineMeasurement\"7\n\nNamedValue\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01\x12\x0c\n\x04unit\x18\x03 \x01(\t\"\x9f\x02\n\nPushHeader\x12\x0f\n\x07push_id\x18\x01 \x01(\r\x12\x11\n\tobject_id\x18\x02 \x01(\t\x12*\n\x06object\x18\x03 \x01(\x0b\x32\x1a.phypush.v1.ObjectGeometry\x12\x12\n\nsurface_id\x18\x04 \x01(\t\x12\x1b\n\x13\x63ommanded_speed_mps\x18\x05 \x01(\x01\x12\x11\n\tdirection\x18\x06 \x03(\x01\x12\"\n\x06labels\x18\x07 \x01(\x0b\x32\x12.phypush.v1.Labels\x12\x0c\n\x04seed\x18\x08 \x01(\x04\x12\x10\n\x08has_seed\x18\t \x01(\x08\x12\r\n\x05notes\x18\n \x01(\t\x12*\n\nrandomized\x18\x0b \x03(\x0b\x32\x16.phypush.v1.NamedValue\"\xd5\x01\n\tPushEvent\x12\x0f\n\x07push_id\x18\x01 \x01(\r\x12#\n\x04kind\x18\x02 \x01(\x0e\x32\x15.phypush.v1.EventKind\x12&\n\x06status\x18\x03 \x01(\x0e\x32\x16.phypush.v1.PushStatus\x12\x16\n\x0e\x66\x61ilure_reason\x18\x04 \x01(\t\x12\x15\n\rquality_flags\x18\x05 \x03(\t\x12\x14\n\x0csample_index\x18\x06 \x01(\x03\x12\x15\n\rwindow_length\x18\x07 \x01(\x03\x12\x0e\n\x06\x64\x65tail\x18\x08 \x01(\t*X\n\nMassSource\x12\x17\n\x13MASS_SOURCE_UNKNOWN\x10\x00\x12\x1a\n\x16MASS_SOURCE_SIMULATION\x10\x01\x12\x15\n\x11MASS_SOURCE_SCALE\x10\x02*g\n\x08MuSource\x12\x15\n\x11MU_SOURCE_UNKNOWN\x10\x00\x12\x18\n\x14MU_SOURCE_SIMULATION\x10\x01\x12\x15\n\x11MU_SOURCE_INCLINE\x10\x02\x12\x13\n\x0fMU_SOURCE_OTHER\x10\x03*h\n\tEventKind\x12\x1a\n\x16\x45VENT_KIND_UNSPECIFIED\x10\x00\x12\x0e\n\nPUSH_START\x10\x01\x12\x0b\n\x07\x43ONTACT\x10\x02\x12\x0c\n\x08PUSH_END\x10\x03\x12\x14\n\x10REFERENCE_WINDOW\x10\x04*G\n\nPushStatus\x12\x1b\n\x17PUSH_STATUS_UNSPECIFIED\x10\x00\x12\x0b\n\x07PUSH_OK\x10\x01\x12\x0f\n\x0bPUSH_FAILED\x10\x02\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'phypush.v1.push_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_MASSSOURCE']._serialized_start=801
-  _globals['_MASSSOURCE']._serialized_end=889
-  _globals['_MUSOURCE']._serialized_start=891
-  _globals['_MUSOURCE']._serialized_end=994
-  _globals['_EVENTKIND']._serialized_start=996
-  _globals['_EVENTKIND']._serialized_end=1100
-  _globals['_PUSHSTATUS']._serialized_start=1102
-  _globals['_PUSHSTATUS']._serialized_end=1173
+  _globals['_MASSSOURCE']._serialized_start=902
+  _globals['_MASSSOURCE']._serialized_end=990
+  _globals['_MUSOURCE']._serialized_start=992
+  _globals['_MUSOURCE']._serialized_end=1095
+  _globals['_EVENTKIND']._serialized_start=1097
+  _globals['_EVENTKIND']._serialized_end=1201
+  _globals['_PUSHSTATUS']._serialized_start=1203
+  _globals['_PUSHSTATUS']._serialized_end=1274
   _globals['_OBJECTGEOMETRY']._serialized_start=37
   _globals['_OBJECTGEOMETRY']._serialized_end=84
   _globals['_INCLINEMEASUREMENT']._serialized_start=86
   _globals['_INCLINEMEASUREMENT']._serialized_end=162
   _globals['_LABELS']._serialized_start=165
   _globals['_LABELS']._serialized_end=337
-  _globals['_PUSHHEADER']._serialized_start=340
-  _globals['_PUSHHEADER']._serialized_end=583
-  _globals['_PUSHEVENT']._serialized_start=586
-  _globals['_PUSHEVENT']._serialized_end=799
+  _globals['_NAMEDVALUE']._serialized_start=339
+  _globals['_NAMEDVALUE']._serialized_end=394
+  _globals['_PUSHHEADER']._serialized_start=397
+  _globals['_PUSHHEADER']._serialized_end=684
+  _globals['_PUSHEVENT']._serialized_start=687
+  _globals['_PUSHEVENT']._serialized_end=900
 # @@protoc_insertion_point(module_scope)

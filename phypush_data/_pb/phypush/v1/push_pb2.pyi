@@ -81,8 +81,18 @@ class Labels(_message.Message):
     incline: InclineMeasurement
     def __init__(self, mass_kg: _Optional[float] = ..., mass_source: _Optional[_Union[MassSource, str]] = ..., mu: _Optional[float] = ..., mu_source: _Optional[_Union[MuSource, str]] = ..., incline: _Optional[_Union[InclineMeasurement, _Mapping]] = ...) -> None: ...
 
+class NamedValue(_message.Message):
+    __slots__ = ("name", "value", "unit")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    VALUE_FIELD_NUMBER: _ClassVar[int]
+    UNIT_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    value: float
+    unit: str
+    def __init__(self, name: _Optional[str] = ..., value: _Optional[float] = ..., unit: _Optional[str] = ...) -> None: ...
+
 class PushHeader(_message.Message):
-    __slots__ = ("push_id", "object_id", "object", "surface_id", "commanded_speed_mps", "direction", "labels", "seed", "has_seed", "notes")
+    __slots__ = ("push_id", "object_id", "object", "surface_id", "commanded_speed_mps", "direction", "labels", "seed", "has_seed", "notes", "randomized")
     PUSH_ID_FIELD_NUMBER: _ClassVar[int]
     OBJECT_ID_FIELD_NUMBER: _ClassVar[int]
     OBJECT_FIELD_NUMBER: _ClassVar[int]
@@ -93,6 +103,7 @@ class PushHeader(_message.Message):
     SEED_FIELD_NUMBER: _ClassVar[int]
     HAS_SEED_FIELD_NUMBER: _ClassVar[int]
     NOTES_FIELD_NUMBER: _ClassVar[int]
+    RANDOMIZED_FIELD_NUMBER: _ClassVar[int]
     push_id: int
     object_id: str
     object: ObjectGeometry
@@ -103,7 +114,8 @@ class PushHeader(_message.Message):
     seed: int
     has_seed: bool
     notes: str
-    def __init__(self, push_id: _Optional[int] = ..., object_id: _Optional[str] = ..., object: _Optional[_Union[ObjectGeometry, _Mapping]] = ..., surface_id: _Optional[str] = ..., commanded_speed_mps: _Optional[float] = ..., direction: _Optional[_Iterable[float]] = ..., labels: _Optional[_Union[Labels, _Mapping]] = ..., seed: _Optional[int] = ..., has_seed: _Optional[bool] = ..., notes: _Optional[str] = ...) -> None: ...
+    randomized: _containers.RepeatedCompositeFieldContainer[NamedValue]
+    def __init__(self, push_id: _Optional[int] = ..., object_id: _Optional[str] = ..., object: _Optional[_Union[ObjectGeometry, _Mapping]] = ..., surface_id: _Optional[str] = ..., commanded_speed_mps: _Optional[float] = ..., direction: _Optional[_Iterable[float]] = ..., labels: _Optional[_Union[Labels, _Mapping]] = ..., seed: _Optional[int] = ..., has_seed: _Optional[bool] = ..., notes: _Optional[str] = ..., randomized: _Optional[_Iterable[_Union[NamedValue, _Mapping]]] = ...) -> None: ...
 
 class PushEvent(_message.Message):
     __slots__ = ("push_id", "kind", "status", "failure_reason", "quality_flags", "sample_index", "window_length", "detail")
