@@ -92,7 +92,7 @@ def _tamper_header(path: Path) -> None:
 def _resign(folder: Path, name: str) -> None:
     """What a careful attacker would do: update the sha256 in model.json too."""
     index = json.loads((folder / "model.json").read_text())
-    index["sha256"][name] = checkpoint._sha256(folder / name)
+    index["sha256"][name] = checkpoint.sha256_file(folder / name)
     (folder / "model.json").write_text(json.dumps(index))
 
 
