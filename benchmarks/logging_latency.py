@@ -29,7 +29,7 @@ import numpy as np
 
 from phypush_data.real.session import LoggingSession
 from phypush_data.records import SessionInfo, Source
-from phypush_data.sim.kinematics import panda_kinematics
+from phypush_data.robot.kinematics import panda_kinematics
 
 Q_PUSH_START_RAD = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, positive_int, print_json, progress_bar
+from phypush_cli.common import EXIT_OK, EXIT_PROBLEMS, add_command, non_negative_int, positive_int, print_json, progress_bar
 
 EXAMPLES = """
   phypush-data convert sim/ --out datasets/sim                    # every .mcap under sim/
   phypush-data convert a.mcap b.mcap --out ds --window 60 --pre-contact 3
   phypush-data convert more/ --out datasets/sim                   # append (same sha256 = skipped)
-  phypush-data convert real/ --out ds_real --smooth-real 3 --config splits.toml
+  phypush-data convert real/ --out ds_real --smoothing 3 --config splits.toml
   phypush-data convert sim/ --out ds --json | jq .counts.windows_by_split_domain
 
 splits.toml (or .json):
@@ -37,11 +37,11 @@ def register(subparsers) -> None:
                     examples=EXAMPLES)
     p.add_argument("inputs", nargs="+", type=Path, metavar="RECORDING_OR_DIR")
     p.add_argument("--out", required=True, type=Path, metavar="DATASET", help="dataset folder (created or appended)")
-    p.add_argument("--window", type=int, metavar="N", help="window length in samples (default 60)")
-    p.add_argument("--pre-contact", type=int, metavar="N", help="samples before contact T_min (default 3)")
-    p.add_argument("--smooth-real", type=int, metavar="N",
-                   help="trailing moving average of real-log window velocity, samples (default 3; 1 = off)")
-    p.add_argument("--smooth-sim", type=int, metavar="N", help="same for simulated pushes (default 1 = off)")
+    p.add_argument("--window", type=positive_int, metavar="N", help="window length in samples (default 60)")
+    p.add_argument("--pre-contact", type=non_negative_int, metavar="N", help="samples before contact T_min (default 3)")
+    p.add_argument("--smoothing", type=positive_int, metavar="N",
+                   help="trailing moving average of the window velocity in samples, the same for simulated and "
+                        "real pushes (default 3, the published real-robot rule; 1 = off)")
     p.add_argument("--config", type=Path, metavar="FILE", help="split/window rules, TOML or JSON (see below)")
     p.add_argument("--seed", type=int, help="split seed (overrides the config)")
     p.add_argument("--split-method", choices=["hash", "shuffle"], help="split assignment (overrides the config)")
@@ -65,8 +65,7 @@ def build_config(args):
     cfg = resolve_config(args.out)
     if args.config is not None:
         cfg = apply_config(cfg, load_config_file(args.config), path=args.config)
-    smoothing = Smoothing(args.smooth_sim if args.smooth_sim is not None else cfg.smoothing.sim_samples,
-                          args.smooth_real if args.smooth_real is not None else cfg.smoothing.real_samples)
+    smoothing = cfg.smoothing if args.smoothing is None else Smoothing.every_source(args.smoothing)
     splits = cfg.splits
     if args.seed is not None:
         splits = replace(splits, seed=args.seed)

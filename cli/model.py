@@ -284,7 +284,7 @@ def _cmd_estimate(a: argparse.Namespace) -> int:
         rows = estimate_recordings(est, path, smoothing_samples=a.smoothing)
         many = many or len(rows) != 1
     else:
-        e = est.estimate(_load_velocity_file(path), smoothing_samples=a.smoothing or 1)
+        e = est.estimate(_load_velocity_file(path), smoothing_samples=a.smoothing)
         rows.append({"input": str(path), **e.to_dict()})
     rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in rows]
     failed = [r for r in rows if r.get("error")]

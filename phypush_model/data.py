@@ -19,13 +19,14 @@ import polars as pl
 import torch
 
 from phypush_data.errors import DatasetError, InputError
+from phypush_data.window import SMOOTHING_SAMPLES, model_window
 from phypush_model.batch import SIGNAL_COLUMNS, WindowBatch
 
 DOMAINS: tuple[str, ...] = ("seen", "ood_m", "ood_mu", "ood_m_mu")
 SAMPLE_PERIOD_S = 0.01
-# Velocity smoothing the converter applies to real windows (trailing mean over 3 samples); the
-# estimate path applies the same to a raw trace so inference sees what training saw.
-REAL_SMOOTHING_SAMPLES = 3
+# Runs trained before dataset format 1.1 record no window rule: their data smoothed only real
+# windows (3 samples). Newer runs carry the rule of their dataset (``training_smoothing``).
+LEGACY_SMOOTHING_SAMPLES = {"sim": 1, "real": 3}
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def dataset_identity(dataset: Any) -> dict[str, Any]:
         pass
     info = getattr(dataset, "info", None) or {}
     if isinstance(info, dict):
-        for key in ("name", "format_version"):
+        for key in ("name", "format_version", "window"):  # window: the cut and smoothing rule trained on
             if key in info:
                 out[key] = info[key]
         if "counts" in info and isinstance(info["counts"], dict):
@@ -163,7 +164,16 @@ def training_sets(dataset: Any, *, window_len: int = 60) -> tuple[WindowSet, Win
 
 # ---------------------------------------------------------------- raw traces -> model windows
 
-def window_from_trace(velocity_mps: np.ndarray, *, smoothing_samples: int = 1,
+def training_smoothing(run_config: dict[str, Any], source: str) -> int:
+    """The smoothing (trailing-mean samples) the run's training data applied to pushes of ``source``."""
+    try:
+        samples = run_config["dataset"]["window"]["smoothing"]["samples"]
+        return int(samples.get(source, samples["sim"]))
+    except (KeyError, TypeError, AttributeError, ValueError):
+        return LEGACY_SMOOTHING_SAMPLES.get(source, 1)
+
+
+def window_from_trace(velocity_mps: np.ndarray, *, smoothing_samples: int = SMOOTHING_SAMPLES,
                       contact_index: int | None = None, window_len: int = 60
                       ) -> tuple[np.ndarray, int]:
     """(window, start) of a full push velocity trace, with the converter's contact rule.
@@ -180,14 +190,8 @@ def window_from_trace(velocity_mps: np.ndarray, *, smoothing_samples: int = 1,
         return _smooth(v, smoothing_samples), 0
     if v.size < window_len:
         raise InputError(f"velocity trace has {v.size} samples; a model window needs {window_len}")
-    try:
-        from phypush_data.convert import locate_window, trailing_mean
-    except ImportError as exc:  # pragma: no cover - depends on the data package's progress
-        raise InputError("full-trace input needs phypush_data.convert (window extraction)",
-                         hint=f"pass a {window_len}-sample window instead") from exc
-    loc = locate_window(v, hint_index=contact_index, length=window_len)
-    smooth = trailing_mean(v, smoothing_samples) if smoothing_samples > 1 else v
-    return smooth[loc.start:loc.stop].astype(np.float64), int(loc.start)
+    window, loc = model_window(v, hint_index=contact_index, length=window_len, smoothing_samples=smoothing_samples)
+    return window, int(loc.start)
 
 
 def _smooth(v: np.ndarray, samples: int) -> np.ndarray:

@@ -22,7 +22,7 @@ import torch
 
 from phypush_data.errors import InputError, PhyPushError
 from phypush_model.checkpoint import load_model
-from phypush_model.data import REAL_SMOOTHING_SAMPLES, recording_files, recording_traces, window_from_trace
+from phypush_model.data import recording_files, recording_traces, training_smoothing, window_from_trace
 from phypush_model.fused import FusedEstimator
 
 
@@ -60,6 +60,10 @@ class Estimator:
         model, meta = load_model(run, which=which, device="cpu")
         return cls(model, meta, fused=fused, num_threads=num_threads)
 
+    def smoothing_for(self, source: str) -> int:
+        """The smoothing the run's training data applied to pushes of ``source`` ("sim"/"real")."""
+        return training_smoothing(self.meta.get("run_config", {}), source)
+
     @property
     def targets(self) -> str:
         return str(self.meta["model_config"].get("targets", "both"))
@@ -73,14 +77,17 @@ class Estimator:
             out = self.model(torch.from_numpy(w))
         return out.mass_kg.double().numpy(), out.mu.double().numpy()
 
-    def estimate(self, velocity_mps: np.ndarray, *, smoothing_samples: int = 1,
-                 contact_index: int | None = None) -> Estimate:
+    def estimate(self, velocity_mps: np.ndarray, *, smoothing_samples: int | None = None,
+                 contact_index: int | None = None, source: str = "sim") -> Estimate:
         """One push: a 60-sample window or a full velocity trace (m/s, 100 Hz).
 
-        ``smoothing_samples``: trailing moving average applied before inference (3 for real
-        robot logs, as the converter does); ``contact_index`` optionally pins the contact
+        ``smoothing_samples``: trailing moving average applied before inference; by default the
+        rule the run's training data used for ``source`` pushes (``phypush_data.window``: 3 samples
+        for every source since dataset format 1.1); ``contact_index`` optionally pins the contact
         search (a recorded CONTACT sample).
         """
+        if smoothing_samples is None:
+            smoothing_samples = self.smoothing_for(source)
         window, start = window_from_trace(velocity_mps, smoothing_samples=smoothing_samples,
                                           contact_index=contact_index, window_len=self.window_len)
         x = torch.from_numpy(window.astype(np.float32)).unsqueeze(0)
@@ -97,7 +104,7 @@ def estimate_recordings(est: Estimator, path: str | Path, *,
 
     A push whose window cannot be cut, or a recording that cannot be read, becomes a row with an
     ``error`` (and no estimate) instead of ending the whole run: the converter flags such pushes
-    and goes on, and so does this. ``smoothing_samples`` defaults to 3 for real recordings, else 1.
+    and goes on, and so does this. ``smoothing_samples`` defaults to the rule of the run's training data.
     """
     rows: list[dict[str, Any]] = []
     for file in recording_files(path):
@@ -107,7 +114,7 @@ def estimate_recordings(est: Estimator, path: str | Path, *,
             rows.append({"recording": str(file), "push_id": None, "error": str(exc)})
             continue
         for trace in traces:
-            smooth = smoothing_samples or (REAL_SMOOTHING_SAMPLES if trace["source"] == "real" else 1)
+            smooth = smoothing_samples or est.smoothing_for(trace["source"])
             row: dict[str, Any] = {"recording": str(file), "push_id": trace["push_id"]}
             try:
                 e = est.estimate(trace["velocity_mps"], smoothing_samples=smooth,

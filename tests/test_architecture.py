@@ -65,3 +65,14 @@ def test_pyproject_lists_every_package():
             found.add(".".join(init.parent.relative_to(ROOT).parts))
     found.add("phypush_cli")
     assert found == listed, f"missing from pyproject: {found - listed}; stale: {listed - found}"
+
+
+def test_robot_model_and_window_rule_sit_below_their_users():
+    """robot/ (kinematics, controller law, profiles) and window.py are shared by sim, real, replay,
+    convert, calibrate and the model, so they import none of them (and no MuJoCo)."""
+    users = ("sim", "real", "replay", "convert", "calibrate", "dataset", "recording", "export")
+    for path in [*_modules("phypush_data/robot"), ROOT / "phypush_data" / "window.py"]:
+        names = _imports(path)
+        assert "mujoco" not in {n.split(".")[0] for n in names}, path
+        internal = {n.split(".")[1] for n in names if n.startswith("phypush_data.")}
+        assert not internal & set(users), f"{path.relative_to(ROOT)} imports {internal & set(users)}"

@@ -24,7 +24,7 @@ from phypush_data.calibrate.noise import NoiseModel, fit_noise
 from phypush_data.calibrate.report import ConditionReport, compare_condition, variant_labels
 from phypush_data.calibrate.simulation import SimRequest, check_geometry, simulate_traces
 from phypush_data.calibrate.traces import TraceRule, cut_trace
-from phypush_data.convert import WindowError
+from phypush_data.window import WindowError
 from phypush_data.errors import InputError
 from phypush_data.version import __version__
 

@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from phypush_data.calibrate.traces import TraceRule, cut_trace
-from phypush_data.convert import WindowError
+from phypush_data.window import WindowError
 from phypush_data.errors import InputError
 
 CUBE_EDGE_TOLERANCE_M = 0.002

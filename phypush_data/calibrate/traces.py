@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from phypush_data.convert import ContactRule, WindowError, locate_window, trailing_mean
+from phypush_data.window import ContactRule, WindowError, locate_window, trailing_mean
 
 SAMPLE_PERIOD_S = 0.01
 

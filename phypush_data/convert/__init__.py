@@ -1,5 +1,5 @@
 """Recordings → dataset: contact detection and windows, Arrow tables, splits, the parallel build."""
-from phypush_data.convert.windows import (
+from phypush_data.window import (
     ContactRule,
     WindowError,
     WindowLocation,

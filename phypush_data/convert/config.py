@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from phypush_data.convert.windows import DEFAULT_PRE_CONTACT, DEFAULT_WINDOW_LENGTH, ContactRule
+from phypush_data.window import DEFAULT_PRE_CONTACT, DEFAULT_WINDOW_LENGTH, SMOOTHING_SAMPLES, ContactRule
 from phypush_data.dataset.format import DEFAULT_MAX_FILE_BYTES
 from phypush_data.dataset.splits import SplitRules
 from phypush_data.errors import DatasetError, InputError
@@ -12,17 +12,24 @@ from phypush_data.errors import DatasetError, InputError
 
 @dataclass(frozen=True)
 class Smoothing:
-    """Trailing moving average of the window velocity, per source (1 = none).
+    """Trailing moving average of the window velocity (1 = none); contact detection always uses the
+    raw velocity.
 
-    Real logs get 3 samples (published pipeline); contact detection always uses the raw velocity."""
+    New datasets use one rule for every source (``window.SMOOTHING_SAMPLES``, 3). Datasets written
+    before format 1.1 smoothed only real pushes (sim 1, real 3); reading their settings keeps that,
+    so an append stays comparable with what is already there."""
 
-    sim_samples: int = 1
-    real_samples: int = 3
+    sim_samples: int = SMOOTHING_SAMPLES
+    real_samples: int = SMOOTHING_SAMPLES
 
     def __post_init__(self) -> None:
         if self.sim_samples < 1 or self.real_samples < 1:
             raise InputError(f"smoothing windows must be ≥ 1 sample, got sim={self.sim_samples}, "
                              f"real={self.real_samples}")
+
+    @classmethod
+    def every_source(cls, samples: int) -> "Smoothing":
+        return cls(samples, samples)
 
     def samples_for(self, source: str) -> int:
         return self.real_samples if source == "real" else self.sim_samples

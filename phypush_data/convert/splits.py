@@ -19,8 +19,7 @@ that ``merge`` can re-derive them without importing ``convert``. Example ``split
     length = 60
     pre_contact = 3
     [smoothing]
-    sim = 1
-    real = 3
+    samples = 3          # one rule for simulated and real pushes
 
 A file holding only the ``[splits]`` keys at top level is accepted too.
 """
@@ -74,9 +73,8 @@ def apply_config(base: ConvertConfig, sections: dict[str, Any], *, path: str | P
             changes["pre_contact"] = int(w.get("pre_contact", base.pre_contact))
         if "smoothing" in sections:
             s = sections["smoothing"]
-            _only(s, {"sim", "real"}, "smoothing")
-            changes["smoothing"] = Smoothing(int(s.get("sim", base.smoothing.sim_samples)),
-                                             int(s.get("real", base.smoothing.real_samples)))
+            _only(s, {"samples"}, "smoothing")
+            changes["smoothing"] = Smoothing.every_source(int(s.get("samples", base.smoothing.real_samples)))
         if "masks" in sections:
             m = sections["masks"]
             _only(m, {"newton_a_obj_mps2", "coulomb_v_mps"}, "masks")

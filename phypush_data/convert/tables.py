@@ -11,7 +11,7 @@ import numpy as np
 import pyarrow as pa
 
 from phypush_data.convert.config import ConvertConfig
-from phypush_data.convert.windows import WindowError, locate_window, trailing_mean
+from phypush_data.window import WindowError, locate_window, smoothed_window
 from phypush_data.dataset.format import (
     EPISODE_COLUMNS,
     SAMPLE_COLUMNS,
@@ -247,7 +247,7 @@ def _push_rows(push: PushRecord, session: SessionInfo, eid: str, recording: str,
         s, e = location.start, location.stop
         k = config.smoothing.samples_for(source)
         window = {"episode_id": eid, "window_start": s, "a_ee_mps2": a[s:e], "mask_coulomb": coulomb[s:e],
-                  "velocity_mps": trailing_mean(v[:e], k)[s:e] if k > 1 else v[s:e],
+                  "velocity_mps": smoothed_window(v, location, k),
                   "mask_newton": None if truth is None else newton[s:e]}
         for name in TRUTH_SIGNALS:
             window[name] = None if truth is None else truth[name][s:e]

@@ -206,7 +206,8 @@ class SimRobot:
     source = Source.SIM
 
     def __init__(self, config: SimRobotConfig = SimRobotConfig()):
-        from phypush_data.sim import controller, push, scene  # MuJoCo loads only for this backend
+        from phypush_data.robot import controller
+        from phypush_data.sim import push, scene  # MuJoCo loads only for this backend
 
         self.config = config
         self._controller, self._push = controller, push
@@ -300,7 +301,7 @@ class PandaPyRobot:
             self._controllers = importlib.import_module("panda_py.controllers")
         except ImportError:
             raise InputError("the Franka backend needs panda-py", hint="pip install panda-python") from None
-        from phypush_data.sim.kinematics import panda_kinematics  # numpy only, no MuJoCo
+        from phypush_data.robot.kinematics import panda_kinematics  # numpy only, no MuJoCo
 
         self._kinematics = panda_kinematics()
         self._panda = panda_py.Panda(hostname)

@@ -90,7 +90,7 @@ def make_labels(mass_kg: float | None, *, mu: float | None = None, incline: Incl
 class LoggingSession:
     """One recording file written from a robot control loop (see the module doc).
 
-    ``kinematics`` (e.g. ``phypush_data.sim.kinematics.panda_kinematics()``) turns logged joint
+    ``kinematics`` (e.g. ``phypush_data.robot.kinematics.panda_kinematics()``) turns logged joint
     positions/velocities into the EE pose and twist; without it, log the EE twist yourself.
     """
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from phypush_data.replay import scene as scn
 from phypush_data.replay.pushes import PushEstimate, ReplayPush, Selection, is_dataset, iter_replay_pushes
-from phypush_data.sim.kinematics import quat_wxyz_to_matrix
+from phypush_data.robot.kinematics import quat_wxyz_to_matrix
 
 MAX_DRAWN_WINDOWS = 1500  # overlaid windows beyond this are sampled (the histograms use every label)
 SPLITS = ("train", "val", "test")

@@ -14,8 +14,7 @@ from typing import Iterator
 
 import numpy as np
 
-from phypush_data.convert.config import Smoothing
-from phypush_data.convert.windows import WindowError, backward_difference, locate_window, trailing_mean
+from phypush_data.window import WindowError, backward_difference, locate_window, smoothed_window
 from phypush_data.errors import DatasetError, InputError
 from phypush_data.recording import iter_pushes
 from phypush_data.records import (EventKind, Labels, MassSource, MuSource, ObjectGeometry, PushRecord, PushStatus,
@@ -128,15 +127,12 @@ def _truth_signals(push: PushRecord, d: np.ndarray) -> dict[str, np.ndarray] | N
     return {k: np.where(hit, v[pos], np.nan) for k, v in raw.items()}
 
 
-def _window(v: np.ndarray, a: np.ndarray, hint: int | None, dt_s: float,
-            source: str) -> tuple[Window | None, str | None]:
+def _window(v: np.ndarray, a: np.ndarray, hint: int | None, dt_s: float) -> tuple[Window | None, str | None]:
     try:
         loc = locate_window(v, a, hint_index=hint, dt_s=dt_s)
     except WindowError as exc:
         return None, f"{exc.reason}: {exc}"
-    k = Smoothing().samples_for(source)  # the converter's default: real logs get a 3-sample mean
-    v_in = trailing_mean(v[: loc.stop], k)[loc.start:] if k > 1 else v[loc.start:loc.stop]
-    return Window(loc.contact_index, loc.start, loc.stop, np.asarray(v_in)), None
+    return Window(loc.contact_index, loc.start, loc.stop, smoothed_window(v, loc)), None  # the converter's rule
 
 
 def push_from_record(push: PushRecord, session: SessionInfo, *, key: str | None = None) -> ReplayPush:
@@ -150,7 +146,7 @@ def push_from_record(push: PushRecord, session: SessionInfo, *, key: str | None 
     truth = _truth_signals(push, d)
     contact = push.event(EventKind.CONTACT)
     hint = contact.sample_index if contact is not None and contact.sample_index >= 0 else None
-    window, reason = _window(v, a, hint, dt_s, session.source.value)
+    window, reason = _window(v, a, hint, dt_s)
     if push.status is PushStatus.FAILED:
         reason = reason or f"push failed: {push.failure_reason}"
     track = scene.track_from_record(push, d, contact_index=window.contact_index if window else hint)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from phypush_data.records import ObjectGeometry, PushRecord
-from phypush_data.sim.kinematics import (PANDA_XML, PandaKinematics, matrix_to_quat_xyzw, panda_kinematics,
+from phypush_data.robot.kinematics import (PANDA_XML, PandaKinematics, matrix_to_quat_xyzw, panda_kinematics,
                                          quat_wxyz_to_matrix)
 
 # A table slab for the picture only: the simulated table is the infinite plane z = 0, drawn here as

@@ -35,7 +35,7 @@ from phypush_data.errors import InputError
 from phypush_data.robot.profile import RobotProfile, default_profile
 from phypush_data.robot.randomization import Draw, Randomization
 from phypush_data.sim import randomize, signals
-from phypush_data.sim.controller import CartesianGains, joint_velocity_command
+from phypush_data.robot.controller import CartesianGains, joint_velocity_command
 from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene, SceneKind, load_scene
 from phypush_data.sim.signals import SimulatedPush
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from phypush_data.robot.profile import RobotProfile
 from phypush_data.robot.randomization import Draw
-from phypush_data.sim.controller import steady_motion_start
+from phypush_data.robot.controller import steady_motion_start
 from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene, SceneKind
 
 # Mean distance from the centre over a square of half-size s is s·(√2 + asinh 1)/3 (scene.py's

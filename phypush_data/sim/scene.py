@@ -25,8 +25,8 @@ import numpy as np
 
 from phypush_data.errors import InputError
 from phypush_data.robot.profile import PARAMETERS, RobotProfile, default_profile
-from phypush_data.sim.controller import steady_motion_start
-from phypush_data.sim.kinematics import ASSETS_DIR, PandaKinematics, panda_kinematics
+from phypush_data.robot.controller import steady_motion_start
+from phypush_data.robot.kinematics import ASSETS_DIR, PandaKinematics, panda_kinematics
 
 PUSH_DIRECTION = np.array([0.0, 1.0, 0.0])  # base +Y, as on the real robot (facts §2)
 # IK seed: Franka's "ready" pose, so the start pose is the elbow-up solution an operator would use.

@@ -25,7 +25,7 @@ from phypush_data.records import (
     PushEvent,
     PushHeader,
 )
-from phypush_data.sim.kinematics import matrix_to_quat_xyzw, quat_wxyz_to_matrix
+from phypush_data.robot.kinematics import matrix_to_quat_xyzw, quat_wxyz_to_matrix
 from phypush_data.sim.scene import PUSH_DIRECTION, ContactMode, Scene
 
 

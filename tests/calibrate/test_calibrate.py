@@ -21,7 +21,7 @@ from phypush_cli.data import main as data_main  # noqa: E402
 from phypush_data.calibrate import (NoiseModel, TraceRule, compare_condition, cut_trace,  # noqa: E402
                                     load_conditions, trace_features)
 from phypush_data.calibrate.report import corrected_gap_mps  # noqa: E402
-from phypush_data.convert import locate_window, trailing_mean  # noqa: E402
+from phypush_data.window import locate_window, trailing_mean  # noqa: E402
 from phypush_data.real.franka_csv import import_folder  # noqa: E402
 from phypush_data.recording import Recorder  # noqa: E402
 from phypush_data.records import Labels, MassSource, MuSource, SessionInfo, Source  # noqa: E402

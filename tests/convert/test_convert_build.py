@@ -15,7 +15,7 @@ import pytest
 from phypush_data.convert import synthetic
 from phypush_data.convert.build import convert
 from phypush_data.convert.config import ConvertConfig
-from phypush_data.convert.windows import find_contact_index
+from phypush_data.window import find_contact_index
 from phypush_data.dataset import open_dataset
 from phypush_data.dataset.splits import DomainRanges
 from phypush_data.errors import ChecksumError, DatasetError, InputError
@@ -180,7 +180,7 @@ def test_config_file_toml_and_json(tmp_path):
 
     toml = tmp_path / "s.toml"
     toml.write_text('[splits]\nseed = 3\nmethod = "shuffle"\n[splits.fractions]\ntrain = 0.5\nval = 0.25\n'
-                    'test = 0.25\n[window]\nlength = 40\n[smoothing]\nreal = 5\n')
+                    'test = 0.25\n[window]\nlength = 40\n[smoothing]\nsamples = 5\n')
     cfg = apply_config(ConvertConfig(), load_config_file(toml))
     assert (cfg.splits.seed, cfg.splits.method, cfg.splits.train, cfg.window_length, cfg.smoothing.real_samples) == (
         3, "shuffle", 0.5, 40, 5)
@@ -205,7 +205,7 @@ def test_real_pushes_use_the_published_rule_and_smoothing(dataset):
     for eid, contact in zip(real["episode_id"], real["contact_index"]):
         v = samples.filter(pl.col("episode_id") == eid).sort("sample_index")["v_ee_mps"].to_numpy()
         assert find_contact_index(v) == contact
-    assert ds.info["window"]["smoothing"]["samples"] == {"sim": 1, "real": 3}
+    assert ds.info["window"]["smoothing"]["samples"] == {"sim": 3, "real": 3}  # one rule for every source
     arr = ds.arrays(source="real")
     assert not arr["has_truth"].any() and np.isnan(arr["f_push_n"]).all() and np.isfinite(arr["velocity_mps"]).all()
 

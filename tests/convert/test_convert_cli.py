@@ -42,7 +42,7 @@ def test_convert_flags_and_config(recordings, tmp_path, capsys):
     cfg = tmp_path / "rules.toml"
     cfg.write_text('[splits]\nmethod = "shuffle"\n[splits.fractions]\ntrain = 0.6\nval = 0.2\ntest = 0.2\n')
     code, out, _ = run(capsys, "convert", str(recordings / "real-00.mcap"), "--out", str(tmp_path / "r"),
-                       "--window", "50", "--pre-contact", "4", "--smooth-real", "5", "--config", str(cfg), "--json")
+                       "--window", "50", "--pre-contact", "4", "--smoothing", "5", "--config", str(cfg), "--json")
     info = json.loads((tmp_path / "r" / "meta" / "info.json").read_text())
     assert code == 0 and info["window"]["length"] == 50 and info["window"]["pre_contact"] == 4
     assert info["window"]["smoothing"]["samples"]["real"] == 5 and info["splits"]["method"] == "shuffle"

@@ -10,7 +10,7 @@ import pytest
 from phypush_data.convert import synthetic
 from phypush_data.convert.config import ConvertConfig, Smoothing
 from phypush_data.convert.tables import SAMPLES_SCHEMA, episode_id, push_tables, windows_table
-from phypush_data.convert.windows import trailing_mean
+from phypush_data.window import model_window, trailing_mean
 from phypush_data.records import (
     EndEffectorSamples,
     InclineMeasurement,
@@ -84,7 +84,9 @@ def test_window_is_cut_at_contact_minus_pre_contact():
     assert ep["valid"] and ep["invalid_reason"] is None
     assert ep["contact_event_index"] == 40 and ep["window_start"] == ep["contact_index"] - 3
     v = pt.samples["v_ee_mps"].to_numpy()
-    np.testing.assert_array_equal(w["velocity_mps"], v[ep["window_start"]: ep["window_start"] + 60])
+    lo = ep["window_start"]  # the one preprocessing: a 3-sample trailing mean, for simulated pushes too
+    np.testing.assert_allclose(w["velocity_mps"], trailing_mean(v[: lo + 60], 3)[lo:], rtol=0, atol=1e-15)
+    assert ep["smoothing"] == "trailing_mean_3"
     a = pt.samples["a_ee_mps2"].to_numpy()
     assert a[ep["contact_index"]] == a[30:51].min()
 
@@ -172,3 +174,15 @@ def test_reference_window_mismatch_is_flagged():
     other = replace(rec, events=(PushEvent(0, EventKind.REFERENCE_WINDOW, sample_index=found + 5, window_length=60),))
     assert "window_differs_from_reference" not in tables_of(same, Source.REAL).episode["quality_flags"]
     assert "window_differs_from_reference" in tables_of(other, Source.REAL).episode["quality_flags"]
+
+
+def test_simulated_and_real_pushes_get_the_same_window_rule():
+    """Item 4 of the sim-to-real issue: one preprocessing for every source."""
+    sim = tables_of(record(source=Source.SIM, n_samples=700, contact_index=375, noise_mps=0.002), Source.SIM)
+    real = tables_of(record(source=Source.REAL, n_samples=700, contact_index=375, noise_mps=0.002), Source.REAL)
+    assert sim.episode["smoothing"] == real.episode["smoothing"] == "trailing_mean_3"
+    for pt in (sim, real):
+        v, lo = pt.samples["v_ee_mps"].to_numpy(), pt.episode["window_start"]
+        window, loc = model_window(v, hint_index=pt.episode["contact_event_index"])
+        assert loc.start == lo
+        np.testing.assert_array_equal(pt.window["velocity_mps"], window)

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phypush_data.convert.windows import (
+from phypush_data.window import (
     ContactRule,
     WindowError,
     backward_difference,

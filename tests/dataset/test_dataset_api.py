@@ -11,6 +11,7 @@ import pytest
 
 from phypush_data.dataset import describe, format_description, open_dataset
 from phypush_data.errors import DatasetError, InputError, VersionError
+from phypush_data.window import trailing_mean
 
 EPISODE_CONTRACT = ["episode_id", "source", "robot", "object", "surface", "mass_kg", "mu", "mu_source", "domain",
                     "split", "contact_index", "window_start", "valid", "invalid_reason"]
@@ -71,7 +72,8 @@ def test_windows_match_samples(small_dataset):
         s = samples.filter(pl.col("episode_id") == row["episode_id"]).sort("sample_index")
         w = win.filter(pl.col("episode_id") == row["episode_id"]).row(0, named=True)
         lo = row["window_start"]
-        np.testing.assert_allclose(w["velocity_mps"], s["v_ee_mps"].to_numpy()[lo: lo + 60], rtol=1e-6)
+        v = s["v_ee_mps"].to_numpy()
+        np.testing.assert_allclose(w["velocity_mps"], trailing_mean(v[: lo + 60], 3)[lo:], rtol=1e-6)
         np.testing.assert_allclose(w["f_net_n"], s["f_net_n"].to_numpy()[lo: lo + 60], rtol=1e-5, atol=1e-5)
 
 
@@ -98,7 +100,7 @@ def test_torch_dataset_and_loaders(small_dataset):
 
 
 def test_importing_the_dataset_package_does_not_load_torch():
-    code = ("import sys, phypush_data.dataset, phypush_data.convert.windows; "
+    code = ("import sys, phypush_data.dataset, phypush_data.window; "
             "sys.exit(1 if {'torch', 'mujoco'} & set(sys.modules) else 0)")
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
 

@@ -14,6 +14,7 @@ import pytest
 
 from phypush_cli.data import main as data_main
 from phypush_data.convert.build import convert
+from phypush_data.convert.config import ConvertConfig, Smoothing
 from phypush_data.dataset import FORMAT_VERSION, merge, open_dataset
 from phypush_data.recording import read_recording
 from phypush_data.recording.inspect import describe_recording
@@ -35,7 +36,8 @@ def runs(tmp_path_factory):
     assert data_main(["record", "sim", "--out", str(root / "dr"), "--randomize", "default", *common]) == 0
     datasets = {}
     for name in ("lab", "dr"):
-        convert([root / name], root / f"ds-{name}", workers=1)
+        # the legacy smoothing (sim 1, real 3) of the golden 1.0 dataset, so they can be merged with it
+        convert([root / name], root / f"ds-{name}", workers=1, config=ConvertConfig(smoothing=Smoothing(1, 3)))
         datasets[name] = root / f"ds-{name}"
     return root, datasets
 

@@ -65,7 +65,7 @@ def test_estimate_on_a_recording(tmp_path, capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [r["push_id"] for r in rows] == [0, 1, 2]
     assert all(r["mass_kg"] > 0 and 0 < r["mu"] < 1 for r in rows)
-    from phypush_data.convert import locate_window
+    from phypush_data.window import locate_window
 
     _, ee, _, _ = synthetic.push(0, seed=1)
     assert rows[0]["window_start"] == locate_window(ee.linear_velocity_mps[:, 1]).start  # converter's rule

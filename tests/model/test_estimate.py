@@ -63,3 +63,13 @@ def test_bad_inputs(run):
         est.estimate_windows(np.zeros((2, 59)))
     with pytest.raises(InputError):
         Estimator.load(run.parent / "missing")
+
+
+def test_estimate_applies_the_rule_its_training_data_used():
+    """A run records its dataset's window rule; runs from before format 1.1 smoothed only real pushes."""
+    from phypush_model.data import training_smoothing
+
+    new = {"dataset": {"window": {"smoothing": {"samples": {"sim": 3, "real": 3}}}}}
+    assert training_smoothing(new, "sim") == training_smoothing(new, "real") == 3
+    assert training_smoothing({"dataset": {"content_id": "x"}}, "sim") == 1  # legacy run
+    assert training_smoothing({}, "real") == 3

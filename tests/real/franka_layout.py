@@ -3,7 +3,7 @@
 A trace: ~700 samples, a quick start from rest to 0.08 m/s, Gaussian noise, a contact dip near
 sample 375 that recovers within ~0.3 s; ``a_y`` is the exact backward difference with the
 logger's convention a[0] = v[0] / 0.01. The published window is computed here by the rule of
-facts §1, written independently of ``phypush_data.convert.windows``: ignore the first and last
+facts §1, written independently of ``phypush_data.window``: ignore the first and last
 100 samples, take the velocity minimum t_v, then the acceleration minimum within ±20 samples of
 t_v → T_min; INF_START = T_min − 3, CTX_START = INF_START − 20.
 """

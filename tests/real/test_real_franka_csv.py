@@ -8,7 +8,7 @@ import pytest
 from franka_layout import make_folder, make_run, write_run
 
 from phypush_cli.data import main as data_main
-from phypush_data.convert.windows import locate_window
+from phypush_data.window import locate_window
 from phypush_data.errors import InputError, RecordingError
 from phypush_data.real.franka_csv import CONTEXT_MISMATCH, CONTEXT_ONLY, import_folder, import_folders
 from phypush_data.recording import read_recording

@@ -12,7 +12,7 @@ from phypush_data.errors import EmptyPushError, InputError, RecordingError
 from phypush_data.real.session import DataQualityWarning, LoggingSession, SessionConfig, make_labels
 from phypush_data.recording import read_recording
 from phypush_data.records import InclineMeasurement, MassSource, MuSource, PushStatus, SessionInfo, Source
-from phypush_data.sim.kinematics import panda_kinematics
+from phypush_data.robot.kinematics import panda_kinematics
 
 PERIOD_NS = 10_000_000
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])

@@ -16,7 +16,7 @@ from factories import PERIOD_NS
 from phypush_data.recording import Recorder
 from phypush_data.records import (EndEffectorSamples, EventKind, Labels, MassSource, MuSource, ObjectGeometry,
                                   ObjectTruthSamples, PushEvent, PushHeader, SessionInfo, Source)
-from phypush_data.sim.kinematics import PANDA_XML, panda_kinematics, quat_wxyz_to_matrix
+from phypush_data.robot.kinematics import PANDA_XML, panda_kinematics, quat_wxyz_to_matrix
 
 G_MPS2 = 9.81
 DT_S = PERIOD_NS * 1e-9

@@ -5,7 +5,7 @@ import numpy as np
 
 from phypush_data.records import ObjectGeometry
 from phypush_data.replay import scene
-from phypush_data.sim.kinematics import panda_kinematics, quat_wxyz_to_matrix
+from phypush_data.robot.kinematics import panda_kinematics, quat_wxyz_to_matrix
 from replay_pushes import READY_Q, arm_path
 
 

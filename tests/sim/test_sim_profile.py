@@ -16,7 +16,7 @@ import pytest
 import phypush_data.sim.push as push_module
 from phypush_data.errors import InputError
 from phypush_data.robot.profile import PARAMETERS, default_profile, load_profile, save_profile
-from phypush_data.sim.kinematics import ASSETS_DIR
+from phypush_data.robot.kinematics import ASSETS_DIR
 from phypush_data.sim.push import PushConfig, PushParams, nominal_contact_s, simulate_pushes
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
 

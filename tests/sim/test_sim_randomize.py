@@ -24,7 +24,7 @@ from phypush_data.robot.randomization import (
 )
 from phypush_data.sim import randomize
 from phypush_data.sim.generate import GenerateConfig, generate, shard_path
-from phypush_data.sim.kinematics import ASSETS_DIR
+from phypush_data.robot.kinematics import ASSETS_DIR
 from phypush_data.sim.push import PushConfig, PushParams, nominal_contact_s, sample_push_params, simulate_pushes
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
 

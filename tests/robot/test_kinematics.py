@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from phypush_data.sim.kinematics import matrix_to_quat_xyzw, panda_kinematics, quat_wxyz_to_matrix
+from phypush_data.robot.kinematics import matrix_to_quat_xyzw, panda_kinematics, quat_wxyz_to_matrix
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
 
 
@@ -87,6 +87,6 @@ def test_start_pose_puts_the_pad_at_the_push_start_hand_down():
 
 
 def test_kinematics_needs_no_mujoco():
-    code = ("import sys; from phypush_data.sim import panda_kinematics; import numpy as np;"
+    code = ("import sys; from phypush_data.robot.kinematics import panda_kinematics; import numpy as np;"
             "panda_kinematics().ee_state(np.zeros(7), np.zeros(7)); sys.exit('mujoco' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0

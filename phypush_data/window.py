@@ -1,13 +1,18 @@
-"""Contact detection and model-window extraction (pure numpy).
+"""The one window and preprocessing rule (pure numpy), for every push and every user.
 
-Shared by the converter, the real-log importer and the model's ``estimate``: one rule everywhere.
+The converter, the replay, the calibration and the model's ``estimate`` all cut a push with
+``model_window``, so real and simulated pushes, training and inference, see the same input.
 
 Contact index T_min = the sample of the most negative end-effector acceleration near the first
-pusher contact. With a recorded CONTACT event (simulation) the search is ``hint ± hint_radius``.
-Without one (real logs) the published robust rule is used: ignore the first and last
-``edge_samples`` samples (100 of a ~700-sample push; fewer for short pushes), take the velocity
-minimum t_v, then the acceleration minimum within ``± velocity_radius`` samples of t_v.
-The model window is ``[T_min − pre_contact, T_min − pre_contact + length)``.
+pusher contact, found on the raw velocity. With a recorded CONTACT event (simulation) the search
+is ``hint ± hint_radius``. Without one (real logs) the published robust rule is used: ignore the
+first and last ``edge_samples`` samples (100 of a ~700-sample push; fewer for short pushes), take
+the velocity minimum t_v, then the acceleration minimum within ``± velocity_radius`` samples of
+t_v. The model window is ``[T_min − pre_contact, T_min − pre_contact + length)``.
+
+Preprocessing: the window's velocity is a trailing mean over ``SMOOTHING_SAMPLES`` (3) samples, the
+published real-robot rule, applied to **every** source. Robustness to sensor noise comes from the
+data (randomized, noisy simulation), not from filtering only the real side.
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from phypush_data.errors import InputError
 
 DEFAULT_WINDOW_LENGTH = 60
 DEFAULT_PRE_CONTACT = 3
+SMOOTHING_SAMPLES = 3  # trailing mean of the model window's velocity, every source alike
 
 
 class WindowError(InputError):
@@ -148,3 +154,22 @@ def locate_window(v_mps: np.ndarray, a_mps2: np.ndarray | None = None, *, hint_i
     if not np.isfinite(v[start:stop]).all():
         raise WindowError("non_finite_window", f"non-finite velocity inside the window [{start}, {stop})")
     return WindowLocation(contact, start, stop)
+
+
+def smoothed_window(v_mps: np.ndarray, location: WindowLocation, samples: int = SMOOTHING_SAMPLES) -> np.ndarray:
+    """The window's velocity after the preprocessing: a trailing mean over ``samples`` samples of
+    the raw trace (so the window's first samples average the samples before it, as on the robot)."""
+    v = np.asarray(v_mps, dtype=np.float64)
+    if samples <= 1:
+        return v[location.start:location.stop].copy()
+    return trailing_mean(v[:location.stop], samples)[location.start:]
+
+
+def model_window(v_mps: np.ndarray, a_mps2: np.ndarray | None = None, *, hint_index: int | None = None,
+                 dt_s: float = 0.01, pre_contact: int = DEFAULT_PRE_CONTACT, length: int = DEFAULT_WINDOW_LENGTH,
+                 rule: ContactRule = ContactRule(), smoothing_samples: int = SMOOTHING_SAMPLES
+                 ) -> tuple[np.ndarray, WindowLocation]:
+    """(model input, location) of one push: contact on the raw velocity, then the smoothed window."""
+    location = locate_window(v_mps, a_mps2, hint_index=hint_index, dt_s=dt_s, pre_contact=pre_contact,
+                             length=length, rule=rule)
+    return smoothed_window(v_mps, location, smoothing_samples), location

@@ -18,7 +18,8 @@ import numpy as np
 
 from phypush_data.errors import InputError
 
-ASSETS_DIR = Path(__file__).resolve().parent / "assets"
+# The Panda MJCF lives with the scene it is part of (sim/assets); this module only reads it.
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "sim" / "assets"
 PANDA_XML = ASSETS_DIR / "panda.xml"
 
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from phypush_data.sim.kinematics import rotation_error_vector
+from phypush_data.robot.kinematics import rotation_error_vector
 
 # Joints whose steady speed is below this get no dry-friction term in the steady start (their
 # friction force is undetermined between ±frictionloss).
