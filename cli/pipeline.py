@@ -1,6 +1,6 @@
 """`phypush-model pipeline`: the whole toolkit end to end on a small default.
 
-simulate (MuJoCo Panda) -> convert (Parquet dataset) -> train (each loss) -> evaluate against the
+simulate (MuJoCo Panda, domain-randomized around the calibrated profile, with sensor noise) -> convert (Parquet dataset) -> train (each loss) -> evaluate against the
 baselines -> print Table I. Each step is one package call; reruns resume every step (shards,
 dataset, checkpoints), so an interrupted pipeline picks up where it stopped.
 """
@@ -36,6 +36,9 @@ def register(subparsers) -> None:
     p.add_argument("--batch", type=int, default=64,
                    help="batch size (0 = the recipe's own; small data needs small batches to take enough steps)")
     p.add_argument("--baselines", nargs="*", choices=BASELINES, default=list(BASELINES))
+    p.add_argument("--randomize", default="default", metavar="R.toml",
+                   help="domain randomization of the simulated pushes (default: the shipped ranges around the "
+                        "calibrated profile, with sensor noise); 'none' for noise-free pushes at the profile")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
     p.set_defaults(func=run)
 
@@ -58,8 +61,14 @@ def run(args) -> int:
 
     out: Path = args.out
     sim_dir, dataset_dir, report_dir = out / "sim", out / "dataset", out / "report"
-    t0 = _step(f"simulating {args.pushes} Panda pushes into {sim_dir}")
-    summary = generate(sim_dir, GenerateConfig(n_pushes=args.pushes, seed=args.seed))
+    from phypush_data.robot.randomization import load_randomization
+    from phypush_data.sim.push import PushConfig
+
+    randomization = None if args.randomize == "none" else load_randomization(args.randomize)
+    t0 = _step(f"simulating {args.pushes} Panda pushes into {sim_dir}"
+               f"{'' if randomization is None else ', randomized (' + args.randomize + ')'}")
+    summary = generate(sim_dir, GenerateConfig(push=PushConfig(randomization=randomization),
+                                               n_pushes=args.pushes, seed=args.seed))
     _done(t0, f"{summary.n_failed} flagged failed")
 
     t0 = _step(f"converting into {dataset_dir}")

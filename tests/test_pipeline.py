@@ -15,5 +15,11 @@ def test_pipeline_end_to_end(tmp_path, capsys):
     assert set(report["models"]) == {"force", "mean"}
     assert report["models"]["force"]["test"]["n"] > 0
     assert (out / "report" / "report.md").is_file() and (out / "runs" / "force" / "best.pt").is_file()
+    # the main job trains on the randomized default: every push carries its draws and the profile
+    from phypush_data import open_dataset
+
+    eps = open_dataset(out / "dataset").episodes().collect()
+    assert eps["randomized"].null_count() == 0 and eps["robot_profile"].null_count() == 0
+    assert {v["name"] for v in eps["randomized"][0]} >= {"noise_sigma_mps", "speed_scale"}
     # rerunning resumes every step instead of redoing it
     assert model_main(args) == 0

@@ -25,7 +25,12 @@ from phypush_data.window import locate_window, trailing_mean  # noqa: E402
 from phypush_data.real.franka_csv import import_folder  # noqa: E402
 from phypush_data.recording import Recorder  # noqa: E402
 from phypush_data.records import Labels, MassSource, MuSource, SessionInfo, Source  # noqa: E402
-from phypush_data.robot import default_profile, load_profile  # noqa: E402
+from phypush_data.robot import load_profile  # noqa: E402
+
+# The fit starts from, and perturbs, a fixed example profile (the hand-calibrated MJCF values, joint-3
+# friction 1 N·m), so the test does not depend on what a calibration puts into the shipped default.
+START_PATH = Path(__file__).resolve().parents[1] / "robot" / "example_profile.toml"
+START = load_profile(START_PATH)
 
 RULE = TraceRule()
 TRUE_ARMATURE_FACTOR, TRUE_FRICTION_FACTOR = 1.3, 0.7
@@ -193,7 +198,7 @@ def _write_recording(path: Path, mass: float, mu: float, pushes) -> None:
 @pytest.fixture(scope="module")
 def real_like(tmp_path_factory):
     root = tmp_path_factory.mktemp("real_like")
-    truth = _perturbed(default_profile())
+    truth = _perturbed(START)
     (name0, m0, mu0), (name1, m1, mu1) = CONDITIONS
     _write_published(root / "published", name0, m0, mu0, _real_like_pushes(truth, m0, mu0, seed=1))
     _write_recording(root / "own.mcap", m1, mu1, _real_like_pushes(truth, m1, mu1, seed=2))
@@ -204,10 +209,10 @@ def test_fit_recovers_a_known_perturbation(real_like, tmp_path, capsys):
     out, report = tmp_path / "fitted.toml", tmp_path / "report"
     argv = ["calibrate", str(real_like / "published" / CONDITIONS[0][0]), str(real_like / "own.mcap"), "--fit",
             "--params", "joint_armature_kgm2,joint_frictionloss_nm[2]", "--phases", "4", "--max-evals", "45",
-            "--threads", "2", "--out", str(out), "--report", str(report), "--json"]
+            "--threads", "2", "--profile", str(START_PATH), "--out", str(out), "--report", str(report), "--json"]
     assert data_main(argv) == 0
     d = json.loads(capsys.readouterr().out)
-    start = default_profile()
+    start = START
     fitted = load_profile(out)
     armature = fitted.get("joint_armature_kgm2") / start.get("joint_armature_kgm2")
     friction = fitted.get("joint_frictionloss_nm")[2] / start.get("joint_frictionloss_nm")[2]

@@ -4,6 +4,7 @@ enter, and the flat-vector view that calibration optimises over maps back onto t
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 import math
 import subprocess
 import sys
@@ -27,7 +28,9 @@ from phypush_data.robot.profile import (
     vector_labels,
 )
 
-DEFAULT_TEXT = DEFAULT_PROFILE_PATH.read_text()
+# The format tests mutate a fixed example (the hand-calibrated MJCF values of 3137fd3), so they do not
+# depend on what a calibration puts into the shipped default.
+DEFAULT_TEXT = (Path(__file__).resolve().parent / "example_profile.toml").read_text()
 FITTED_ON = {"conditions": [{"name": "cube_0.498_rubber", "mass_kg": 0.498, "mu": 0.4334, "n_pushes": 10}],
              "tool": "phypush-data calibrate", "version": "0.0.test", "date": "2025-01-01",
              "scores": {"rmse_mm_s": 0.91, "leave_one_out_mm_s": [1.1, 1.3]}}
@@ -40,19 +43,20 @@ def _mutated(old: str, new: str) -> str:
 
 def test_default_profile_is_the_shipped_file_with_every_parameter():
     p = default_profile()
-    assert p.robot == "franka_panda" and p.fitted_on is None
+    assert p.robot == "franka_panda" and p.fitted_on and p.fitted_on["tool"].startswith("phypush-data calibrate")
     assert [name for name, _ in p.values] == list(PARAMETERS)  # registry order
     assert p == load_profile(DEFAULT_PROFILE_PATH) and p is default_profile()  # read once
     for name, spec in PARAMETERS.items():
         value = p.get(name)
         assert (isinstance(value, float) if spec.size == 1 else value.shape == (spec.size,)), name
-    # the neutral loop: no latency, no filter, the commanded speed
-    assert (p.get("command_latency_s"), p.get("measurement_filter_s"), p.get("speed_scale")) == (0.0, 0.0, 1.0)
-    # the AR(2) coefficients carry the real noise's lag correlations (facts §5: 0.34, 0.27)
+    # no latency, no filter; the real arm's steady speed is 1.5-2 % under the command (facts §5)
+    assert (p.get("command_latency_s"), p.get("measurement_filter_s")) == (0.0, 0.0)
+    assert 0.975 <= p.get("speed_scale") <= 0.99
+    # the fitted AR(2) noise carries the real noise's lag correlations (facts §5: 0.34, 0.27, σ ≈ 2.2 mm/s)
     phi1, phi2 = p.get("noise_ar1"), p.get("noise_ar2")
     rho1 = phi1 / (1 - phi2)
-    assert abs(rho1 - 0.34) < 1e-3 and abs(phi1 * rho1 + phi2 - 0.27) < 1e-3
-    assert p.get("noise_sigma_mps") == pytest.approx(2.24e-3)
+    assert abs(rho1 - 0.34) < 0.02 and abs(phi1 * rho1 + phi2 - 0.27) < 0.02
+    assert p.get("noise_sigma_mps") == pytest.approx(2.24e-3, rel=0.05)
 
 
 def test_toml_text_round_trip_is_exact_with_provenance(tmp_path):
@@ -141,7 +145,7 @@ def test_unreadable_file_is_a_profile_error(tmp_path):
 
 
 def test_values_are_validated_wherever_they_enter():
-    p = default_profile()
+    p = parse_profile(DEFAULT_TEXT)  # the example: its numbers are known
     with pytest.raises(ProfileError, match="command_latency_s.value.*outside"):
         p.replace(command_latency_s=0.05)
     with pytest.raises(ProfileError, match="parameters.latency_s: unknown"):
@@ -160,7 +164,7 @@ def test_values_are_validated_wherever_they_enter():
 
 
 def test_flat_vector_view_for_optimisers():
-    p = default_profile()
+    p = parse_profile(DEFAULT_TEXT)  # the example: its numbers are known
     names = ["joint_frictionloss_nm[2]", "impedance_kp_nm_per_rad", "speed_scale"]
     x = p.vector(names)
     assert x.shape == (9,) and x[0] == 1.0 and list(x[1:8]) == list(p.get("impedance_kp_nm_per_rad"))

@@ -58,11 +58,15 @@ def test_the_mjcf_values_compile_to_the_mjcf_bit_for_bit(scene, contact):
     assert load_scene(scene, contact) is load_scene(scene, contact, BASE)  # None means the default
 
 
-def test_the_shipped_default_is_todays_mjcf():
-    # So the default profile reproduces the pushes of before profiles bit for bit. A calibration
-    # that changes the default on purpose makes this fail: then write its values into panda.xml
-    # (which mirrors the default for viewing) or drop this check.
-    assert BASE.replace(**dict(_mjcf_profile().values)) == BASE
+def test_the_shipped_default_is_the_calibrated_profile():
+    # The default is the profile `calibrate --fit` made on the real calibration pushes, not the
+    # hand-calibrated MJCF: it says what it was fitted on, and it differs from the MJCF where it was fitted.
+    assert BASE.fitted_on and len(BASE.fitted_on["conditions"]) == 5
+    mjcf = _mjcf_profile()
+    for name in BASE.fitted_on["parameters"]:
+        base = name.split("[")[0]
+        if not base.startswith("noise_"):
+            assert not np.array_equal(BASE.get(base), mjcf.get(base)), name
 
 
 # Computed with main at 3137fd3 (before profiles) for PUSH: contact index, v_y 5 samples after
@@ -158,7 +162,8 @@ def test_cube_pose_moves_the_push_start_with_it():
 
 
 def test_speed_scale_sets_the_steady_speed_and_keeps_the_nominal_command():
-    ref, slow = _push(), _push(BASE.replace(speed_scale=0.98))
+    neutral = BASE.replace(speed_scale=1.0)  # the default is calibrated to the real arm's 0.98
+    ref, slow = _push(neutral), _push(neutral.replace(speed_scale=0.98))
     v_ref, v_slow = ref.ee.linear_velocity_mps[:, 1], slow.ee.linear_velocity_mps[:, 1]
     assert abs(v_slow[:3].mean() - 0.98 * 0.08) < 2e-4  # the steady start, before any transient
     pre = slice(0, ref.contact_index - 2)

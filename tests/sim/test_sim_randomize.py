@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -15,7 +16,7 @@ import pytest
 import phypush_data.sim.push as push_module
 from phypush_cli.data import main as data_main
 from phypush_data.recording import read_recording
-from phypush_data.robot.profile import default_profile
+from phypush_data.robot.profile import load_profile
 from phypush_data.robot.randomization import (
     DEFAULT_RANDOMIZATION_PATH,
     RandomizationError,
@@ -28,7 +29,10 @@ from phypush_data.robot.kinematics import ASSETS_DIR
 from phypush_data.sim.push import PushConfig, PushParams, nominal_contact_s, sample_push_params, simulate_pushes
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
 
-BASE = default_profile()
+# The mechanism tests run at the hand-calibrated MJCF values (speed_scale 1, the MJCF's dynamics), so
+# a compiled model can be compared with the raw MJCF and speeds with the command, whatever the
+# calibration puts into the shipped default.
+BASE = load_profile(Path(__file__).resolve().parents[1] / "robot" / "example_profile.toml")
 HEAD = 'format = "phypush-randomization/1"\nname = "test"\n'
 
 
@@ -68,7 +72,7 @@ def test_the_default_file_is_shipped_modest_and_valid():
     assert r.get("command_latency_s").hi == (0.01,) and r.get("speed_scale").lo == (0.975,)
     assert r.get("cube_edge_m").lo == (0.14,) and r.get("cube_edge_m").hi == (0.16,)
     assert r.get("cube_center_x_m") is None and r.get("cube_center_y_m") is None
-    assert PushConfig(randomization=r).to_dict()["randomization"] == r.to_dict()
+    assert PushConfig(profile=BASE, randomization=r).to_dict()["randomization"] == r.to_dict()
     assert parse_randomization(json_to_toml_free(r)) == r  # to_dict reads back to the same thing
 
 
@@ -123,12 +127,12 @@ def test_the_slider_refuses_arm_parameters(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "\n" not in err and "has no arm" in err
     with pytest.raises(RandomizationError, match="has no arm"):
-        PushConfig(scene=SceneKind.SLIDER, randomization=load_randomization("default"))
+        PushConfig(profile=BASE, scene=SceneKind.SLIDER, randomization=load_randomization("default"))
 
 
 # -- determinism ----------------------------------------------------------------------------------
 def test_labels_are_those_of_a_plain_run_and_draws_depend_on_seed_and_id_only():
-    plain, rand = PushConfig(), PushConfig(randomization=load_randomization("default"))
+    plain, rand = PushConfig(profile=BASE), PushConfig(profile=BASE, randomization=load_randomization("default"))
     for i in (0, 7, 300):
         a, b = sample_push_params(plain, 5, i), sample_push_params(rand, 5, i)
         assert (a.mass_kg, a.mu, a.cube_offset_m) == (b.mass_kg, b.mu, b.cube_offset_m)
@@ -136,12 +140,12 @@ def test_labels_are_those_of_a_plain_run_and_draws_depend_on_seed_and_id_only():
     # an entry's draw does not depend on which other entries the file has
     only = parse_randomization(_file(_entry("speed_scale", "range", 0.975, 0.995, "1")))
     d_all = sample_push_params(rand, 5, 7).randomized.profile.get("speed_scale")
-    d_one = sample_push_params(PushConfig(randomization=only), 5, 7).randomized.profile.get("speed_scale")
+    d_one = sample_push_params(PushConfig(profile=BASE, randomization=only), 5, 7).randomized.profile.get("speed_scale")
     assert d_all == d_one
 
 
 def test_shards_are_byte_identical_for_any_worker_count_and_pushes_for_any_shard_size(tmp_path):
-    push = PushConfig(randomization=load_randomization("default"))
+    push = PushConfig(profile=BASE, randomization=load_randomization("default"))
     config = GenerateConfig(push=push, n_pushes=5, seed=9, shard_size=3)
     generate(tmp_path / "w1", config, workers=1)
     generate(tmp_path / "w2", config, workers=2)
@@ -164,10 +168,10 @@ def test_shards_are_byte_identical_for_any_worker_count_and_pushes_for_any_shard
 
 
 def test_plain_configs_carry_no_randomization():
-    d = PushConfig().to_dict()
+    d = PushConfig(profile=BASE).to_dict()
     assert "randomization" not in d and PushConfig.from_dict(d).randomization is None
-    assert PushConfig().duration_s == 1.08  # as before randomization existed
-    p = simulate_pushes(PushConfig(), [PushParams(0, 1.0, 0.4)], seed=1, nthread=1)[0]
+    assert PushConfig(profile=BASE).duration_s == 1.08  # as before randomization existed
+    p = simulate_pushes(PushConfig(profile=BASE), [PushParams(0, 1.0, 0.4)], seed=1, nthread=1)[0]
     assert p.header.randomized == ()
 
 
@@ -175,7 +179,7 @@ def test_plain_configs_carry_no_randomization():
 @pytest.mark.parametrize("contact", list(ContactMode), ids=[c.value for c in ContactMode])
 def test_a_randomized_push_is_a_plain_push_at_its_drawn_profile_bit_for_bit(contact):
     # gains, joint dynamics, pad, latency, filter and speed scale, all per push in one batch
-    config = PushConfig(randomization=PHYSICS, contact=contact, duration_s=1.2)
+    config = PushConfig(profile=BASE, randomization=PHYSICS, contact=contact, duration_s=1.2)
     params = _params(config, 1, 4)
     batch = simulate_pushes(config, params, seed=1, nthread=2)
     delays = {round(p.randomized.profile.get("command_latency_s") / 0.002) for p in params}
@@ -192,8 +196,8 @@ def test_a_randomized_push_is_a_plain_push_at_its_drawn_profile_bit_for_bit(cont
 
 @pytest.mark.parametrize("contact", list(ContactMode), ids=[c.value for c in ContactMode])
 def test_the_per_simulation_model_is_what_mjspec_compiles_for_the_drawn_cube(contact):
-    scene = load_scene(SceneKind.PANDA, contact)
-    config = PushConfig(contact=contact, randomization=parse_randomization(_file(
+    scene = load_scene(SceneKind.PANDA, contact, BASE)
+    config = PushConfig(profile=BASE, contact=contact, randomization=parse_randomization(_file(
         _entry("cube_edge_m", "range", 0.12, 0.18, "m", section="object"))))
     params = _params(config, 2, 2)
     mass, mu = np.array([0.7, 2.1]), np.array([0.3, 0.5])
@@ -221,9 +225,9 @@ def test_the_per_simulation_model_is_what_mjspec_compiles_for_the_drawn_cube(con
 
 
 def test_steady_speed_follows_the_drawn_speed_scale():
-    config = PushConfig(randomization=parse_randomization(_file(_entry("speed_scale", "range", 0.9, 1.1, "1"))))
+    config = PushConfig(profile=BASE, randomization=parse_randomization(_file(_entry("speed_scale", "range", 0.9, 1.1, "1"))))
     params = _params(config, 3, 4)
-    plain = simulate_pushes(PushConfig(), [dataclasses.replace(p, randomized=None) for p in params], nthread=2)
+    plain = simulate_pushes(PushConfig(profile=BASE), [dataclasses.replace(p, randomized=None) for p in params], nthread=2)
     for p, push, ref in zip(params, simulate_pushes(config, params, seed=3, nthread=2), plain):
         scale = p.randomized.profile.get("speed_scale")
         assert abs(push.ee.linear_velocity_mps[:3, 1].mean() - 0.08 * scale) < 2e-4  # the steady start
@@ -236,8 +240,8 @@ def test_steady_speed_follows_the_drawn_speed_scale():
 
 
 def test_the_drawn_cube_edge_shows_in_geometry_contact_time_and_rest_height():
-    scene = load_scene(SceneKind.PANDA, ContactMode.CONTACT)
-    config = PushConfig(phase_jitter=False, randomization=parse_randomization(_file(
+    scene = load_scene(SceneKind.PANDA, ContactMode.CONTACT, BASE)
+    config = PushConfig(profile=BASE, phase_jitter=False, randomization=parse_randomization(_file(
         _entry("cube_edge_m", "range", 0.10, 0.20, "m", section="object"))))
     params = _params(config, 4, 4)
     pushes = simulate_pushes(config, params, seed=4, nthread=2)
@@ -263,7 +267,7 @@ NOISE_TEXT = _entry("noise_sigma_mps", "scale", 0.5, 1.5, "1")
 
 
 def test_noise_has_the_drawn_sigma_and_the_ar_model_and_touches_only_the_measured_velocity():
-    noisy = PushConfig(duration_s=4.0, randomization=parse_randomization(_file(NOISE_TEXT, sensor_noise=True)))
+    noisy = PushConfig(profile=BASE, duration_s=4.0, randomization=parse_randomization(_file(NOISE_TEXT, sensor_noise=True)))
     clean = dataclasses.replace(noisy, randomization=parse_randomization(_file(NOISE_TEXT)))
     params = _params(noisy, 5, 4)
     a = simulate_pushes(noisy, params, seed=5, nthread=2)
@@ -300,7 +304,7 @@ def _with_command_step(monkeypatch, at_sample: int, factor: float = 1.3):
 
 
 def test_each_push_applies_its_own_latency_in_whole_physics_steps(monkeypatch):
-    config = PushConfig(randomization=parse_randomization(_file(_entry("command_latency_s", "range", 0.0, 0.02, "s"))))
+    config = PushConfig(profile=BASE, randomization=parse_randomization(_file(_entry("command_latency_s", "range", 0.0, 0.02, "s"))))
     params = _params(config, 6, 5)
     plain = simulate_pushes(config, params, seed=6, nthread=2)
     with monkeypatch.context() as m:
@@ -325,13 +329,13 @@ def _dip_centroid_s(v: np.ndarray, contact: int) -> float:
 
 
 def test_each_push_filters_its_reported_velocity_with_its_own_time_constant():
-    config = PushConfig(duration_s=1.5, randomization=parse_randomization(_file(
+    config = PushConfig(profile=BASE, duration_s=1.5, randomization=parse_randomization(_file(
         _entry("measurement_filter_s", "range", 0.005, 0.02, "s"))))
     # labels whose dip recovers inside the centroid's window (a high μ·m keeps a sag past it)
     params = [dataclasses.replace(p, mass_kg=m, mu=mu, cube_offset_m=0.0)
               for p, (m, mu) in zip(_params(config, 8, 3), [(1.0, 0.4), (2.0, 0.3), (1.5, 0.25)])]
     filtered = simulate_pushes(config, params, seed=8, nthread=2)
-    plain = simulate_pushes(PushConfig(duration_s=1.5), [dataclasses.replace(p, randomized=None) for p in params],
+    plain = simulate_pushes(PushConfig(profile=BASE, duration_s=1.5), [dataclasses.replace(p, randomized=None) for p in params],
                             nthread=2)
     for p, a, b in zip(params, filtered, plain):
         tau = p.randomized.profile.get("measurement_filter_s")
