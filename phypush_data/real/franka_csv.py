@@ -25,7 +25,6 @@ and reported with the file and line, and the good pushes of the folder are still
 from __future__ import annotations
 
 import datetime as dt
-import math
 import os
 import re
 from dataclasses import dataclass, field, replace
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from phypush_data.errors import InputError, PhyPushError, RecordingError
+from phypush_data.real.franka_text import parameter_number, read_parameters, read_table
 from phypush_data.real.guards import GuardConfig, check_push
 from phypush_data.recording import Recorder
 from phypush_data.records import (
@@ -103,99 +103,6 @@ class FolderImport:
                 "warnings": list(self.warnings)}
 
 
-# -- reading the CSV files ---------------------------------------------------------------------------
-_LINE_END = re.compile(r"\r\n|\r|\n")  # Windows, old Mac (CR only) and Unix line endings
-
-
-@dataclass(frozen=True)
-class _Text:
-    path: Path
-    lines: list[str]  # without line endings
-    unterminated: bool  # the file's last line has no line ending: it may have been cut off
-
-    def bad_line(self, n: int, message: str) -> InputError:
-        """The error for line ``n``, naming a cut-off file when that is the likely cause."""
-        if self.unterminated and n == len(self.lines):
-            return InputError(f"line {n}: the file ends mid-line, without a line ending (truncated?); {message}",
-                              path=self.path)
-        return InputError(f"line {n}: {message}", path=self.path)
-
-
-def _lines(path: Path) -> _Text:
-    """The text lines of a CSV file (see the module doc for the line endings accepted)."""
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror or exc})", path=path) from None
-    if not data.strip():
-        raise InputError("empty file", path=path)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start})", path=path) from None
-    lines = _LINE_END.split(text)
-    unterminated = lines[-1] != ""
-    if not unterminated:
-        lines.pop()  # the empty string after the final line ending
-    return _Text(path, lines, unterminated)
-
-
-def _parameters(path: Path) -> dict[str, tuple[str, int]]:
-    """``Parameter,Value`` rows → {name: (value, line number)}."""
-    text = _lines(path)
-    lines = text.lines
-    if lines[0].strip() != "Parameter,Value":
-        raise text.bad_line(1, f"expected the header 'Parameter,Value', got {lines[0]!r}")
-    out: dict[str, tuple[str, int]] = {}
-    for n, line in enumerate(lines[1:], start=2):
-        parts = line.split(",")
-        cut = n == len(lines) and text.unterminated and not parts[-1].strip()  # "MU_GT," : value cut off
-        if len(parts) != 2 or not parts[0].strip() or cut:
-            raise text.bad_line(n, f"expected 'name,value', got {line!r}")
-        name = parts[0].strip()
-        if name in out:
-            raise InputError(f"line {n}: {name} given twice (first on line {out[name][1]})", path=path)
-        out[name] = (parts[1].strip(), n)
-    return out
-
-
-def _number(path: Path, params: dict[str, tuple[str, int]], name: str, *, integer: bool = False):
-    if name not in params:
-        raise InputError(f"missing row {name}", path=path)
-    text, n = params[name]
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"line {n}: {name} = {text!r} is not a number", path=path) from None
-    if not math.isfinite(value) or (integer and value != int(value)):
-        raise InputError(f"line {n}: {name} = {text!r} is not {'an integer' if integer else 'finite'}", path=path)
-    return int(value) if integer else value
-
-
-def _table(path: Path, header: tuple[str, ...]) -> np.ndarray:
-    """A numeric CSV with exactly ``header`` → (rows, columns) float64."""
-    text = _lines(path)
-    lines = text.lines
-    got = tuple(c.strip() for c in lines[0].split(","))
-    if got != header:
-        raise text.bad_line(1, f"expected columns {','.join(header)}, got {lines[0]!r}")
-    rows = np.empty((len(lines) - 1, len(header)))
-    for n, line in enumerate(lines[1:], start=2):
-        cells = line.split(",")
-        if len(cells) != len(header):
-            raise text.bad_line(n, f"expected {len(header)} values, got {len(cells)} ({line!r})")
-        try:
-            rows[n - 2] = [float(c) for c in cells]
-        except ValueError:
-            raise text.bad_line(n, f"not a number in {line!r}") from None
-    if not len(rows):
-        raise InputError("no data rows after the header", path=path)
-    if not np.isfinite(rows).all():
-        n = int(np.argmax(~np.isfinite(rows).all(axis=1))) + 2
-        raise InputError(f"line {n}: NaN or infinite value", path=path)
-    return rows
-
-
 # -- one folder --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class _Run:
@@ -227,13 +134,13 @@ def _scan_folder(folder: Path) -> _Folder:
     truth_path = folder / "ground_truth.csv"
     if not truth_path.exists():
         raise InputError("missing ground_truth.csv (rows M_GT and MU_GT)", path=folder)
-    truth = _parameters(truth_path)
-    mass = _number(truth_path, truth, "M_GT")
+    truth = read_parameters(truth_path)
+    mass = parameter_number(truth_path, truth, "M_GT")
     if not mass > 0:
         raise InputError(f"line {truth['M_GT'][1]}: M_GT must be > 0 kg", path=truth_path)
     if "MU_GT" not in truth:
         raise InputError("missing row MU_GT (write None when μ was not measured)", path=truth_path)
-    mu = None if truth["MU_GT"][0].lower() in UNKNOWN_MU else _number(truth_path, truth, "MU_GT")
+    mu = None if truth["MU_GT"][0].lower() in UNKNOWN_MU else parameter_number(truth_path, truth, "MU_GT")
     if mu is not None and mu < 0:
         raise InputError(f"line {truth['MU_GT'][1]}: MU_GT must be ≥ 0", path=truth_path)
     warnings = []
@@ -273,8 +180,8 @@ def _load_run(folder: _Folder, run: _Run) -> tuple[EndEffectorSamples, PushEvent
     if meta_path is None:
         raise InputError(f"iter{run.iteration}: missing _metadata.csv (needed for the reference window)",
                          path=folder.path)
-    meta = _parameters(meta_path)
-    m = {key: _number(meta_path, meta, key, integer=True) for key in METADATA_KEYS}
+    meta = read_parameters(meta_path)
+    m = {key: parameter_number(meta_path, meta, key, integer=True) for key in METADATA_KEYS}
     if not 0 <= m["INF_START_ABS"] < m["INF_END_ABS"] <= m["TOTAL_STEPS"]:
         raise InputError(f"line {meta['INF_START_ABS'][1]}: inference window [{m['INF_START_ABS']}, "
                          f"{m['INF_END_ABS']}) does not fit in TOTAL_STEPS = {m['TOTAL_STEPS']}", path=meta_path)
@@ -287,7 +194,7 @@ def _load_run(folder: _Folder, run: _Run) -> tuple[EndEffectorSamples, PushEvent
     ctx, notes = None, []
     if ctx_path is not None:
         try:
-            ctx = _table(ctx_path, CONTEXT_HEADER)
+            ctx = read_table(ctx_path, CONTEXT_HEADER)
             if len(ctx) != m["CTX_END_ABS"] - m["CTX_START_ABS"]:
                 raise InputError(f"has {len(ctx)} data rows, the metadata's context window has "
                                  f"{m['CTX_END_ABS'] - m['CTX_START_ABS']} (truncated?)", path=ctx_path)
@@ -298,7 +205,7 @@ def _load_run(folder: _Folder, run: _Run) -> tuple[EndEffectorSamples, PushEvent
             notes.append(f"{exc}; the push uses {full_path.name}")
             flags.append(CONTEXT_MISMATCH)
     if full_path is not None:
-        full = _table(full_path, FULL_HEADER)
+        full = read_table(full_path, FULL_HEADER)
         if len(full) != m["TOTAL_STEPS"]:
             raise InputError(f"has {len(full)} data rows, TOTAL_STEPS in {meta_path.name} says "
                              f"{m['TOTAL_STEPS']} (truncated?)", path=full_path)
