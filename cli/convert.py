@@ -12,12 +12,14 @@ EXAMPLES = """
   phypush-data convert more/ --out datasets/sim                   # append (same sha256 = skipped)
   phypush-data convert real/ --out ds_real --smoothing 3 --config splits.toml
   phypush-data convert sim/ --out ds --json | jq .counts.windows_by_split_domain
+  phypush-data convert sim/ --out ds --license CC-BY-4.0 --creator "Lab A" --citation "Lab A (2026), pushes"
 
 splits.toml (or .json):
   [splits]
   seed = 42
   method = "hash"                 # "shuffle" = exact proportions
-  group_by = ["episode_id"]       # e.g. ["object", "mass_kg", "surface"] for real logs
+  group_by = ["episode_id"]       # simulated pushes: each push its own group
+  real_group_by = ["object", "mass_kg", "surface"]   # real pushes: one condition, one split
   [splits.fractions]
   train = 0.72
   val = 0.08
@@ -47,7 +49,11 @@ def register(subparsers) -> None:
     p.add_argument("--split-method", choices=["hash", "shuffle"], help="split assignment (overrides the config)")
     p.add_argument("--workers", type=positive_int, metavar="N", help="processes (default: all cores)")
     p.add_argument("--name", help="dataset name (default: the folder name)")
-    p.add_argument("--license", help="licence of the data, recorded in info.json and the card")
+    p.add_argument("--license", metavar="SPDX", help="licence of the data as an SPDX id (e.g. CC-BY-4.0), recorded "
+                   "in info.json, the card and croissant.json (default: unspecified, which inspect warns about)")
+    p.add_argument("--creator", metavar="NAME",
+                   help="who made the data (a lab or person), for info.json, the card and croissant.json")
+    p.add_argument("--citation", metavar="TEXT", help="how to cite the data, for the card and croissant.json")
     p.add_argument("--strict", action="store_true", help="exit 1 if any file was skipped or salvaged")
     p.add_argument("--json", action="store_true", help="print one JSON report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -115,7 +121,8 @@ def run(args) -> int:
                 bar.update(done)
     try:
         report = convert(args.inputs, args.out, config=cfg, workers=args.workers, name=args.name,
-                         license=args.license, progress=progress, on_total=on_total)
+                         license=args.license, creator=args.creator, citation=args.citation,
+                         progress=progress, on_total=on_total)
     finally:
         if bar is not None:
             bar.close()

@@ -63,7 +63,7 @@ def _describe(path: Path, limits: ReadLimits) -> dict:
     if path.is_dir() and (path / "meta" / "info.json").exists():
         from phypush_data.dataset import describe  # dataset folders need neither MCAP nor MuJoCo
 
-        return describe(path)
+        return _with_provenance(describe(path), path)
     if path.is_dir():
         files = sorted(path.glob("*.mcap"))
         if not files:
@@ -80,6 +80,22 @@ def _describe(path: Path, limits: ReadLimits) -> dict:
                 "channels": _merge_channels(parts),
                 "integrity": {"ok": not damaged, "damaged_files": damaged}}
     return describe_recording(path, limits=limits)
+
+
+def _with_provenance(d: dict, path: Path) -> dict:
+    """Creator, citation and a loud licence warning: data without a licence cannot be shared
+    safely (``export`` refuses it), so the user hears it on every inspect."""
+    from phypush_data.dataset.format import UNSPECIFIED_LICENSE, read_info
+
+    info = read_info(path)
+    licence = str(d.get("license") or UNSPECIFIED_LICENSE)
+    d["license"] = licence
+    d["creator"], d["citation"] = info.get("creator"), info.get("citation")
+    d["license_specified"] = licence != UNSPECIFIED_LICENSE
+    d["license_warning"] = None if d["license_specified"] else (
+        f"{path}: no licence: others may not be allowed to use or share this data; re-run convert with "
+        "--license SPDX (e.g. CC-BY-4.0), and `export` refuses it without --license")
+    return d
 
 
 def _damaged(d: dict) -> bool:
@@ -151,6 +167,10 @@ def run(args) -> int:
         from phypush_data.dataset import format_description
 
         print(format_description(d))
+        if d.get("creator") or d.get("citation"):
+            print(f"  creator {d.get('creator') or '-'}; citation: {d.get('citation') or '-'}")
+        if d.get("license_warning"):
+            print(f"WARNING: {d['license_warning']}")
     if "plot" in d and not args.json:
         print(f"wrote figure {d['plot']}")
     return EXIT_PROBLEMS if _damaged(d) else EXIT_OK

@@ -24,7 +24,12 @@ def register(subparsers) -> None:
     p.add_argument("--config", type=Path, metavar="FILE", help="split rules (TOML or JSON; [splits] section)")
     p.add_argument("--seed", type=int, help="split seed (overrides the rules)")
     p.add_argument("--name", help="dataset name (default: the folder name)")
-    p.add_argument("--license", help="licence (default: the inputs' if they agree)")
+    p.add_argument("--license", metavar="SPDX", help="licence of the merged dataset (default: the inputs' if they "
+                   "agree; inputs with different licences are refused without it)")
+    p.add_argument("--creator", metavar="NAME",
+                   help="creator of the merged dataset (default: the inputs' if they agree)")
+    p.add_argument("--citation", metavar="TEXT",
+                   help="citation of the merged dataset (default: the inputs' if they agree)")
     p.add_argument("--json", action="store_true", help="print one JSON report")
     p.set_defaults(func=run)
 
@@ -44,8 +49,10 @@ def run(args) -> int:
     if args.seed is not None:
         # a shared dataset may lack (or garble) its split rules: fall back to the defaults, not a KeyError
         stored = read_info(args.inputs[0]).get("splits")
-        rules = replace(rules or SplitRules.from_dict(stored if isinstance(stored, dict) else {}), seed=args.seed)
-    report = merge(args.inputs, args.out, rules=rules, name=args.name, license=args.license)
+        rules = replace(rules or SplitRules.from_dict(stored if isinstance(stored, dict) else {}, stored=True),
+                        seed=args.seed)
+    report = merge(args.inputs, args.out, rules=rules, name=args.name, license=args.license, creator=args.creator,
+                   citation=args.citation)
     if args.json:
         print_json(report.to_dict())
         return 0
@@ -53,8 +60,8 @@ def run(args) -> int:
     print(f"{report.out}: merged {len(report.inputs)} dataset(s) → {c['episodes']} pushes, {c['windows']} windows "
           f"({report.duplicates_dropped} duplicate push(es) dropped); content id {report.content_id}")
     for entry in report.inputs:
-        print(f"  from {entry['content_id']} ({entry['name'] or 'unnamed'}, format {entry['format_version']}): "
-              f"{entry['episodes']} pushes")
+        print(f"  from {entry['content_id']} ({entry['name'] or 'unnamed'}, format {entry['format_version']}, "
+              f"licence {entry['license']}): {entry['episodes']} pushes")
     for split, per in c.get("windows_by_split_domain", {}).items():
         print(f"  {split:5s} " + ", ".join(f"{d} {n}" for d, n in per.items()))
     return 0

@@ -15,7 +15,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -28,7 +28,7 @@ from phypush_data.convert.task import PARTS_DIR, SourceReport, Task, TaskResult,
 from phypush_data.dataset import stats
 from phypush_data.dataset.assembly import SAMPLE_STATS, Parts, finish, summarize_files
 from phypush_data.dataset.dataset import Dataset, open_dataset, reading_tables
-from phypush_data.dataset.format import INFO_PATH, SAMPLES_DIR, WINDOWS_DIR, chunk_path
+from phypush_data.dataset.format import INFO_PATH, SAMPLES_DIR, UNSPECIFIED_LICENSE, WINDOWS_DIR, chunk_path
 from phypush_data.dataset.manifest import read_manifest, sha256_file
 from phypush_data.dataset.staging import link_or_copy, locked, staged
 from phypush_data.errors import DatasetError, InputError
@@ -177,8 +177,12 @@ def _carry_over(existing: Dataset, staging: Path) -> dict[str, str]:
 
 def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertConfig | None = None,
             workers: int | None = None, name: str | None = None, license: str | None = None,
+            creator: str | None = None, citation: str | None = None,
             progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> ConvertReport:
-    """Convert recordings (files or folders) into the dataset at ``out`` (created or appended to)."""
+    """Convert recordings (files or folders) into the dataset at ``out`` (created or appended to).
+
+    ``license`` (an SPDX id), ``creator`` and ``citation`` go into info.json, the card and
+    croissant.json; when appending, a value not given keeps the dataset's."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     paths = collect_inputs(inputs)
     if not paths:
@@ -198,6 +202,9 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
                 raise DatasetError("window or mask settings differ from the existing dataset's",
                                    path=target, hint="convert into a new --out folder, or use the same "
                                                      "--window/--pre-contact/smoothing as meta/info.json")
+            # appended pushes follow the ids' rule of the pushes already there (a 1.0/1.1 dataset
+            # keeps recording-sha256 ids; convert into a new folder for stable ones)
+            cfg = replace(cfg, id_rule=old_cfg.id_rule)
         known_sha = frozenset(s["sha256"] for s in existing.info.get("sources", [])) if existing else frozenset()
         if on_total:
             on_total(sum(p.stat().st_size for p in paths))
@@ -209,12 +216,14 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
                      for i, group in enumerate(_pack(paths, cfg.task_bytes))]
             results = _run_tasks(tasks, workers, progress)
             _refuse_if_all_skipped(dup_reports, results)  # raising here publishes nothing
-            if existing is not None and _unchanged(existing, results, cfg, name, license):
+            _refuse_same_pushes(existing, results)
+            meta = {"name": name, "license": license, "creator": creator, "citation": citation}
+            if existing is not None and _unchanged(existing, results, cfg, meta):
                 stage.cancel()  # nothing new: keep the existing bytes (idempotent rerun)
                 report = _unchanged_report(existing, results, dup_reports)
             else:
                 with reading_tables(existing.path if existing else Path(out)):
-                    report = _assemble(staging, existing, results, cfg, known_sums, name, license, dup_reports)
+                    report = _assemble(staging, existing, results, cfg, known_sums, meta, dup_reports)
     report.out, report.seconds, report.workers = Path(out), time.perf_counter() - t0, min(workers, len(tasks))
     report.cpu_s = time.process_time() - cpu0 + (0.0 if workers <= 1 or len(tasks) <= 1 else
                                                   sum(r.cpu_s for r in results))
@@ -237,11 +246,27 @@ def _refuse_if_all_skipped(dup_reports: list[SourceReport], results: list[TaskRe
                      hint="check the files with `phypush-data doctor`; nothing was written")
 
 
-def _unchanged(existing: Dataset, results: list[TaskResult], cfg: ConvertConfig, name: str | None,
-               license: str | None) -> bool:
+def _refuse_same_pushes(existing: Dataset | None, results: list[TaskResult]) -> None:
+    """Two recordings of the same pushes (a re-recording, a recovered copy, another lab's copy of
+    the same run) get the same stable ids; keeping both would list a push twice, so refuse."""
+    where: dict[str, str] = {}
+    if existing is not None:
+        eps = existing.collect(existing.episodes().select("episode_id", "recording"))
+        where = dict(zip(eps["episode_id"].to_list(), eps["recording"].to_list()))
+    for r in results:
+        for ep in r.episodes:
+            eid = ep["episode_id"]
+            if eid in where:
+                raise InputError(f"{ep['recording']}: push {ep['push_id']} is already in the dataset from "
+                                 f"{where[eid]} (episode id {eid}: the same push recorded twice)",
+                                 hint="convert only one copy of these pushes; nothing was written")
+            where[eid] = ep["recording"]
+
+
+def _unchanged(existing: Dataset, results: list[TaskResult], cfg: ConvertConfig, meta: dict[str, str | None]) -> bool:
     info = existing.info
     return (not any(r.episodes for r in results) and cfg.splits.to_dict() == info.get("splits")
-            and (name is None or name == info.get("name")) and (license is None or license == info.get("license")))
+            and all(v is None or v == info.get(k) for k, v in meta.items()))
 
 
 def _unchanged_report(existing: Dataset, results: list[TaskResult], dup_reports: list[SourceReport]) -> ConvertReport:
@@ -254,7 +279,7 @@ def _unchanged_report(existing: Dataset, results: list[TaskResult], dup_reports:
 
 
 def _assemble(staging: Path, existing: Dataset | None, results: list[TaskResult], cfg: ConvertConfig,
-              known_sums: dict[str, str], name: str | None, license: str | None,
+              known_sums: dict[str, str], meta: dict[str, str | None],
               dup_reports: list[SourceReport]) -> ConvertReport:
     old_samples = existing.table_entries("samples") if existing else []
     old_windows = existing.table_entries("windows") if existing else []
@@ -298,13 +323,16 @@ def _assemble(staging: Path, existing: Dataset | None, results: list[TaskResult]
     n_samples = (existing.info["counts"]["samples"] if existing else 0) + n_samples_added
     parts = Parts(samples_files=samples_files, windows_files=windows_files, sources=sources,
                   sample_summaries=stats.merge_all(sample_parts), window_summaries=stats.merge_all(window_parts),
-                  n_samples=n_samples, settings=cfg.layout_key(), known_checksums=known_sums,
+                  n_samples=n_samples, settings={**cfg.layout_key(), "episode_id_rule": cfg.id_rule},
+                  known_checksums=known_sums,
                   history=list(existing.info.get("history", [])) if existing else [])
-    info_name = name if name is not None else (existing.info.get("name") if existing else staging_name(staging))
-    info_license = license if license is not None else (existing.info.get("license") if existing else "unspecified")
+    old = existing.info if existing else {}
+    given = {k: v if v is not None else old.get(k) for k, v in meta.items()}
+    info_name = given["name"] if given["name"] is not None else staging_name(staging)
+    info_license = given["license"] or UNSPECIFIED_LICENSE
     operation = {"operation": "convert", "added_recordings": len(converted), "added_episodes": len(rows)}
     content_id = finish(staging, episodes, parts, rules=cfg.splits, name=info_name, license=info_license,
-                        operation=operation)
+                        operation=operation, creator=given["creator"], citation=given["citation"])
     counts = open_counts(staging)
     invalid = [(r["episode_id"], r["invalid_reason"]) for r in rows if not r["valid"]]
     sources_all = dup_reports + [s for r in results for s in r.sources]

@@ -5,7 +5,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from phypush_data.window import DEFAULT_PRE_CONTACT, DEFAULT_WINDOW_LENGTH, SMOOTHING_SAMPLES, ContactRule
-from phypush_data.dataset.format import DEFAULT_MAX_FILE_BYTES
+from phypush_data.dataset.format import DEFAULT_MAX_FILE_BYTES, ID_RULE_LEGACY, ID_RULE_STABLE
 from phypush_data.dataset.splits import SplitRules
 from phypush_data.errors import DatasetError, InputError
 
@@ -66,6 +66,9 @@ class ConvertConfig:
     splits: SplitRules = field(default_factory=SplitRules)
     max_file_bytes: int = DEFAULT_MAX_FILE_BYTES  # per-sample files are cut after this size
     task_bytes: int = 32 * 1024 * 1024  # recordings are packed into worker tasks of about this size
+    # How episode ids are made (format.py history): new datasets use stable-1; an appended 1.0/1.1
+    # dataset keeps recording-sha256, so the ids already in it and the new ones follow one rule.
+    id_rule: str = ID_RULE_STABLE
 
     def __post_init__(self) -> None:
         if self.window_length < 2:
@@ -74,6 +77,8 @@ class ConvertConfig:
             raise InputError(f"--pre-contact must be in [0, window), got {self.pre_contact}")
         if self.max_file_bytes <= 0 or self.task_bytes <= 0:
             raise InputError("file and task sizes must be positive")
+        if self.id_rule not in (ID_RULE_STABLE, ID_RULE_LEGACY):
+            raise InputError(f"episode id rule {self.id_rule!r} is not {ID_RULE_STABLE!r} or {ID_RULE_LEGACY!r}")
 
     def window_dict(self) -> dict[str, Any]:
         return {"length": self.window_length, "pre_contact": self.pre_contact,
@@ -90,6 +95,11 @@ class ConvertConfig:
     @classmethod
     def from_info(cls, info: dict[str, Any], *, path=None) -> "ConvertConfig":
         """The settings an existing dataset was made with."""
+        rule = info.get("episode_id_rule", ID_RULE_LEGACY)  # absent: a 1.0/1.1 dataset
+        if rule not in (ID_RULE_STABLE, ID_RULE_LEGACY):
+            raise DatasetError(f"meta/info.json episode_id_rule {rule!r} is not one this build writes "
+                               f"({ID_RULE_STABLE}, {ID_RULE_LEGACY})", path=path,
+                               hint="convert into a new --out folder, or use the phypush version that wrote it")
         try:
             w = info["window"]
             c, s = w["contact"], w["smoothing"]["samples"]
@@ -100,7 +110,8 @@ class ConvertConfig:
                                             float(m["mask_coulomb"]["threshold"])),
                        contact=ContactRule(int(c["edge_samples"]), float(c["edge_fraction"]),
                                            int(c["velocity_radius"]), int(c["hint_radius"])),
-                       splits=SplitRules.from_dict(info["splits"]))
+                       splits=SplitRules.from_dict(info["splits"], stored=True),
+                       id_rule=rule)
         except (KeyError, TypeError, ValueError) as exc:
             raise DatasetError(f"meta/info.json lacks conversion settings ({exc!r})", path=path) from None
 

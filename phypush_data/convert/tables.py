@@ -4,6 +4,8 @@ Everything per sample is vectorised numpy; the only Python loops run over pushes
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -14,12 +16,14 @@ from phypush_data.convert.config import ConvertConfig
 from phypush_data.window import WindowError, locate_window, smoothed_window
 from phypush_data.dataset.format import (
     EPISODE_COLUMNS,
+    ID_RULE_LEGACY,
+    ID_RULE_STABLE,
     SAMPLE_COLUMNS,
     WINDOW_SIGNALS,
     arrow_schema,
     window_columns,
 )
-from phypush_data.records import EventKind, PushRecord, PushStatus, SessionInfo
+from phypush_data.records import EventKind, PushRecord, PushStatus, SessionInfo, Source
 from phypush_data.robot.randomization import SessionRobot, session_robot
 
 SAMPLES_SCHEMA = arrow_schema(SAMPLE_COLUMNS)
@@ -33,8 +37,77 @@ def windows_schema(length: int) -> pa.Schema:
 
 
 def episode_id(recording_sha256: str, push_id: int) -> str:
-    """Stable id of a push: the same file and push always give the same id, in every dataset."""
+    """The id rule of formats 1.0/1.1 (``recording-sha256``), kept for appending to such datasets:
+    any byte change of the file (software version, recovery) gives other ids."""
     return f"{recording_sha256[:16]}-{int(push_id):06d}"
+
+
+ID_HASH_HEX = 16  # hex digits of the sha256 in a stable-1 id
+
+
+def _canonical_hash(key: dict[str, Any]) -> str:
+    text = json.dumps(key, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:ID_HASH_HEX]
+
+
+def _sim_generation(settings: Any) -> dict[str, Any] | None:
+    """The generation block ``record sim`` stores in settings["sim"], or None."""
+    text = settings.get("sim") if isinstance(settings, dict) else None
+    try:
+        gen = json.loads(text)["generation"] if isinstance(text, str) else None
+        return gen if isinstance(gen, dict) and isinstance(gen.get("push"), dict) else None
+    except (ValueError, TypeError, KeyError):
+        return None
+
+
+def identity_key(session: SessionInfo, robot: SessionRobot | None, pushes: Sequence[PushRecord]
+                 ) -> tuple[str, dict[str, Any]]:
+    """What identifies a recording's pushes (rule ``stable-1``), apart from each push's own part
+    (``_push_key``): an id prefix and a key whose canonical JSON is hashed.
+
+    - ``sim``: a ``record sim`` session (settings["sim"] readable): the robot profile's content id,
+      the randomization's content id (null without), the generation seed, scene, contact, the
+      label ranges and the commanded speed. A push is a pure function of these and its push id,
+      so shards, re-recordings and another lab's run of the same command share ids. The stored
+      versions, shard number and push count are left out, and so is the push's part.
+    - otherwise (``real``, and simulated or synthetic sessions logged another way): the lab, the
+      robot, the session's start (first EE timestamp of the recording's earliest push, on the
+      recording's clock) and the session settings (e.g. the importer's source folder, a backend's
+      configuration), plus each push's header (``_push_key``). These are what the recorder wrote
+      about the session, not the file's bytes: a new software version (which only changes the
+      software_version field and the MCAP library string) or a ``doctor --recover`` (which keeps
+      samples and headers) keep them. Notes, controller text and file names are left out.
+    """
+    gen = _sim_generation(session.settings)
+    if session.source is Source.SIM and gen is not None:
+        push = gen["push"]
+        return "sim", {"rule": ID_RULE_STABLE, "kind": "sim", "seed": gen.get("seed"), "scene": push.get("scene"),
+                       "contact": push.get("contact"), "mass_range_kg": push.get("mass_range_kg"),
+                       "mu_range": push.get("mu_range"), "speed_mps": push.get("speed_mps"),
+                       "robot_profile_id": robot.profile_id if robot else None,
+                       "randomization_id": robot.randomization_id if robot else None}
+    starts = [int(p.ee.t_ns[0]) for p in pushes if len(p.ee) > 0]
+    settings = {str(k): str(v) for k, v in (session.settings or {}).items() if k != "sim"}  # "sim": versions
+    return session.source.value, {"rule": ID_RULE_STABLE, "kind": "session", "lab": session.lab,
+                                  "robot": session.robot_model, "start_ns": min(starts) if starts else None,
+                                  "settings": settings}
+
+
+def _push_key(push: PushRecord) -> dict[str, Any]:
+    """A logged push's own part of the key: what its header says was pushed, and how."""
+    h, labels = push.header, push.header.labels
+    return {"push_id": int(h.push_id), "object": h.object_id, "surface": h.surface_id, "mass_kg": labels.mass_kg,
+            "mu": labels.mu, "commanded_speed_mps": float(h.commanded_speed_mps), "seed": h.seed}
+
+
+def stable_episode_ids(session: SessionInfo, robot: SessionRobot | None, pushes: Sequence[PushRecord]) -> list[str]:
+    """``sim-<sha256(run key)[:16]>-<push_id:06d>`` for a ``record sim`` push (one hash per run);
+    ``<source>-<sha256(session key + push key)[:16]>-<push_id:06d>`` for any other push."""
+    prefix, key = identity_key(session, robot, pushes)
+    if key["kind"] == "sim":
+        digest = _canonical_hash(key)
+        return [f"{prefix}-{digest}-{int(p.header.push_id):06d}" for p in pushes]
+    return [f"{prefix}-{_canonical_hash({**key, 'push': _push_key(p)})}-{int(p.header.push_id):06d}" for p in pushes]
 
 
 @dataclass
@@ -163,7 +236,11 @@ def batch_tables(pushes: Sequence[PushRecord], session: SessionInfo, *, recordin
     starts = offsets[:-1]
     units = [_unit(p.header.direction) for p in pushes]
     directions = np.array([u if u is not None else (0.0, 1.0, 0.0) for u in units], dtype=np.float64).reshape(-1, 3)
-    ids = [episode_id(recording_sha256, p.header.push_id) for p in pushes]
+    robot = session_robot(session.settings)  # the simulated robot profile, read once per recording
+    if config.id_rule == ID_RULE_LEGACY:  # an older dataset being appended to keeps its ids' rule
+        ids = [episode_id(recording_sha256, p.header.push_id) for p in pushes]
+    else:
+        ids = stable_episode_ids(session, robot, pushes)
     n = int(lengths.sum())
     t_ns = np.concatenate([np.asarray(p.ee.t_ns, dtype=np.int64) for p in pushes]) if pushes else np.empty(0, np.int64)
     v = _project([p.ee.linear_velocity_mps for p in pushes], directions, lengths)
@@ -190,7 +267,6 @@ def batch_tables(pushes: Sequence[PushRecord], session: SessionInfo, *, recordin
     cols["mask_coulomb"] = pa.array(coulomb)
     samples = pa.Table.from_arrays([cols[f.name] for f in SAMPLES_SCHEMA], schema=SAMPLES_SCHEMA)
     windows, episodes = [], []
-    robot = session_robot(session.settings)  # the simulated robot profile, read once per recording
     for k, push in enumerate(pushes):
         lo, hi = int(offsets[k]), int(offsets[k + 1])
         has_truth = truth is not None and push.truth is not None and len(push.truth) > 0

@@ -50,7 +50,7 @@ class Parts:
     sample_summaries: dict[str, stats.Summary]
     window_summaries: dict[str, stats.Summary]
     n_samples: int
-    settings: dict[str, Any]  # "window" and "masks" blocks of info.json
+    settings: dict[str, Any]  # "window", "masks" and "episode_id_rule" of info.json
     known_checksums: dict[str, str] = field(default_factory=dict)  # carried-over files
     history: list[dict[str, Any]] = field(default_factory=list)
 
@@ -71,8 +71,9 @@ def label_episodes(episodes: pl.DataFrame, rules: SplitRules) -> pl.DataFrame:
 
 
 def finish(staging: Path, episodes: pl.DataFrame, parts: Parts, *, rules: SplitRules, name: str,
-           license: str, operation: dict[str, Any]) -> str:
-    """Write everything but the data files; return the content id."""
+           license: str, operation: dict[str, Any], creator: str | None = None,
+           citation: str | None = None) -> str:
+    """Write everything but the data files; return the content id (``manifest`` says what it hashes)."""
     episodes = label_episodes(episodes, rules)
     table = episodes.to_arrow()
     schema = arrow_schema(EPISODE_COLUMNS)
@@ -90,7 +91,7 @@ def finish(staging: Path, episodes: pl.DataFrame, parts: Parts, *, rules: SplitR
     rates = sorted({float(r) for r in episodes["sample_rate_hz"].to_list()}) if episodes.height else []
     info = {
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "software_version": software_version(),
-        "name": name, "license": license,
+        "name": name, "license": license, "creator": creator, "citation": citation,
         "description": "PhyPush single-push mass/friction dataset: episodes, per-sample signals, model windows.",
         "sample_rate_hz": rates[0] if len(rates) == 1 else None, "sample_rates_hz": rates,
         **parts.settings, "splits": rules.to_dict(),
@@ -110,7 +111,7 @@ def finish(staging: Path, episodes: pl.DataFrame, parts: Parts, *, rules: SplitR
     # croissant.json before the manifest, so it is checksummed too; its sha256s are reused
     hashed = croissant.write(staging, info, known=parts.known_checksums)
     entries = manifest.build_manifest(staging, known={**parts.known_checksums, **hashed})
-    return manifest.write_manifest(staging, entries)
+    return manifest.write_content_and_manifest(staging, entries)
 
 
 def empty_windows(length: int) -> pa.Table:

@@ -92,7 +92,12 @@ def render(info: dict[str, Any], stats: dict[str, Any] | None = None) -> str:
         f"robots: {', '.join(robots) or '–'}; labs: {', '.join(labs) or '–'}; {len(sources)} recordings.",
         _profiles_text(sources),
         f"- Sample rate(s): {', '.join(str(r) for r in info.get('sample_rates_hz', [])) or '–'} Hz.",
-        f"- Licence: {info.get('license') or 'unspecified'}.",
+        f"- Licence: {info.get('license') or 'unspecified'}."
+        + ("" if (info.get("license") or "unspecified") != "unspecified" else
+           " **No licence was given: ask the creators before using or sharing this data.**"),
+        f"- Creator: {info.get('creator') or 'not given'}; citation: {info.get('citation') or 'not given'}.",
+        f"- Episode ids: rule `{info.get('episode_id_rule', 'recording-sha256')}` (meta/info.json "
+        "`episode_id_rule`; see the format's history).",
         "",
         "### Windows per split and domain",
         "",

@@ -7,7 +7,21 @@ MAJOR = data or layout changed (readers refuse it and say how to migrate).
 
 History: 1.0.0 the first format. 1.1.0 episodes gain ``robot_profile``, ``robot_profile_id`` and
 ``randomized`` (the simulated robot profile and each push's domain-randomization draws); a 1.0
-dataset reads with them null.
+dataset reads with them null. 1.2.0 stable identities (issue 13), all in fields a 1.1 reader ignores:
+
+- ``info.episode_id_rule`` names how episode ids were made. ``stable-1`` (new datasets): from what
+  defines the push, never from the recording's bytes (``phypush_data.convert.tables.identity_key``), so a
+  re-recording with another software version, a ``doctor --recover`` or another lab's copy of the
+  same pushes gets the same ids. Absent (1.0/1.1) means ``recording-sha256``: ``<sha256[:16]>-<push>``.
+  Appending to a dataset keeps the rule it was made with (ids already there never change).
+- ``info.splits.real_group_by``: real pushes are split by condition (object, mass, surface) so no
+  condition straddles two splits; absent (1.0/1.1) means real pushes group like the others.
+- ``meta/content.sha256``: what the content id hashes (see ``manifest``): data, windows, stats and
+  the content of info.json and of the episodes table, without provenance (software version,
+  history, sources, names, licence, the recordings' file names and sha256s) and without the
+  generated card and croissant.json. Absent (1.0/1.1): the content id is the manifest's hash.
+- ``info.creator`` and ``info.citation`` (provenance; null when not given), and each source keeps
+  its dataset's ``license`` through a merge.
 """
 from __future__ import annotations
 
@@ -23,11 +37,15 @@ from phypush_data.dataset.paths import optional_file
 from phypush_data.errors import DatasetError, InputError, VersionError
 
 FORMAT_NAME = "phypush-dataset"
-FORMAT_VERSION = "1.1.0"
+FORMAT_VERSION = "1.2.0"
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
 CARD_PATH = "README.md"
 MANIFEST_PATH = "manifest.sha256"
+CONTENT_PATH = "meta/content.sha256"  # what the content id hashes (format 1.2)
+ID_RULE_STABLE = "stable-1"  # episode ids from what defines the push (format 1.2)
+ID_RULE_LEGACY = "recording-sha256"  # <recording sha256[:16]>-<push id> (formats 1.0, 1.1)
+UNSPECIFIED_LICENSE = "unspecified"
 EPISODES_DIR = "meta/episodes"
 SAMPLES_DIR = "data"
 WINDOWS_DIR = "windows"
@@ -124,7 +142,10 @@ def window_columns(length: int) -> tuple[Column, ...]:
 
 
 EPISODE_COLUMNS: tuple[Column, ...] = (
-    Column("episode_id", _STR, nullable=False, description="stable id: <recording sha256[:16]>-<push_id>"),
+    Column("episode_id", _STR, nullable=False,
+           description="stable id of the push, by info.episode_id_rule: sim-<run hash>-<push_id> or "
+                       "<source>-<session and push hash>-<push_id> (stable-1); "
+                       "<recording sha256[:16]>-<push_id> (recording-sha256)"),
     Column("recording", _STR, nullable=False, description="source recording file name"),
     Column("recording_sha256", _STR, nullable=False, description="sha256 of the source recording"),
     Column("push_id", _I64, nullable=False, description="push id within the recording"),
@@ -246,7 +267,8 @@ def read_info(root: str | Path) -> dict[str, Any]:
 # The types of the info.json fields the readers use (other fields are free). Checked on open, so a
 # malformed file from another lab is one line here instead of a KeyError deep in a reader.
 _INFO_TYPES: dict[str, type | tuple[type, ...]] = {
-    "format_version": str, "name": str, "license": (str, type(None)), "window": dict, "counts": dict,
+    "format_version": str, "name": str, "license": (str, type(None)), "creator": (str, type(None)),
+    "citation": (str, type(None)), "episode_id_rule": str, "window": dict, "counts": dict,
     "sources": list, "masks": dict, "splits": dict, "tables": dict, "sample_rates_hz": list, "history": list}
 _REQUIRED_INFO = ("format_version", "window", "tables")
 

@@ -2,14 +2,22 @@
 
 - Inputs must share the format MAJOR version and the window/mask settings (windows of different
   shapes or alignments cannot be pooled).
-- Episode ids are stable (derived from the source recording's sha256 and push id), so they stay
-  unique: a push present in two inputs (same recording bytes) is kept once, from the first input.
+- Episode ids are stable (format.py ``episode_id_rule``), so they stay unique: a push present in
+  two inputs (the same push, even from re-recorded bytes under ``stable-1``) is kept once, from
+  the first input.
 - Each push keeps its lab, robot, robot profile (``robot_profile``/``_id``, ``randomized``) and gains
   ``origin_dataset_id`` (the content id of the input it came from, unless it already had one from an
   earlier merge). Each source recording keeps its profile's name, id and values in ``sources``;
   profiles are never pooled or refused, and the history lists each input's profiles.
 - Domains and splits are re-derived over the union with one rule set (grouped, so no push or group
   lands in two splits); stats, manifest and card are rewritten.
+- Licences: each source recording keeps its dataset's licence (``sources[].license``) and each
+  input's is in the history. The merged dataset's licence is the inputs' when they all agree;
+  inputs with different licences (two SPDX ids, or a licence and "unspecified") are refused
+  unless ``license`` names the merged dataset's licence (the caller's call, e.g. the stricter).
+- Episode ids: inputs made with one id rule (format.py ``episode_id_rule``) keep it; a merge of
+  ``stable-1`` and ``recording-sha256`` inputs is recorded as ``mixed`` (ids stay unique: the two
+  rules' ids never look alike, but the same push under both rules is not recognised as one).
 """
 from __future__ import annotations
 
@@ -27,7 +35,9 @@ from phypush_data.dataset.card import robot_profiles
 from phypush_data.dataset.dataset import Dataset, open_dataset, reading_tables
 from phypush_data.dataset.format import (
     FORMAT_VERSION,
+    ID_RULE_LEGACY,
     SAMPLES_DIR,
+    UNSPECIFIED_LICENSE,
     WINDOWS_DIR,
     chunk_path,
     parse_version,
@@ -128,11 +138,37 @@ def _placed(eps: pl.DataFrame, renamed: dict[str, str], placement: dict[str, tup
             .drop("new_file", "new_group"))
 
 
+def _licence(ds: Dataset) -> str:
+    return str(ds.info.get("license") or UNSPECIFIED_LICENSE)
+
+
+def merged_licence(datasets: list[Dataset], license: str | None) -> str:
+    """The merged dataset's licence: ``license`` if given, else the inputs' common one; refuses
+    inputs whose licences differ (data must not silently change its terms)."""
+    if license is not None:
+        return license
+    found = {_licence(ds) for ds in datasets}
+    if len(found) == 1:
+        return found.pop()
+    listing = ", ".join(f"{ds.path} is {_licence(ds)}" for ds in datasets)
+    raise InputError(f"the inputs have different licences ({listing})",
+                     hint="pass --license SPDX for the merged dataset (each source keeps its own licence "
+                          "in info.json sources); check that the terms allow it")
+
+
+def _common(datasets: list[Dataset], key: str) -> str | None:
+    values = {ds.info.get(key) for ds in datasets}
+    return values.pop() if len(values) == 1 else None
+
+
 def merge(inputs: Iterable[str | Path], out: str | Path, *, rules: SplitRules | None = None,
-          name: str | None = None, license: str | None = None) -> MergeReport:
+          name: str | None = None, license: str | None = None, creator: str | None = None,
+          citation: str | None = None) -> MergeReport:
     """Merge the datasets ``inputs`` into a new dataset at ``out`` (replaced atomically)."""
     paths = [Path(p) for p in inputs]
     datasets = _check_inputs(paths)
+    out_licence = merged_licence(datasets, license)  # before anything is written
+    id_rules = {str(ds.info.get("episode_id_rule", ID_RULE_LEGACY)) for ds in datasets}
     ids = [content_id(ds.path) for ds in datasets]
     seen: set[str] = set()
     frames, duplicates = [], 0
@@ -159,34 +195,34 @@ def merge(inputs: Iterable[str | Path], out: str | Path, *, rules: SplitRules | 
                 windows_files += new_w
                 eps = _placed(eps, renamed, placement).with_columns(pl.col("origin_dataset_id").fill_null(pl.lit(cid)))
                 frames.append(eps)
-                sources += [{**s, "origin_dataset_id": s.get("origin_dataset_id") or cid} for s in ds.info.get("sources", [])
+                sources += [{**s, "origin_dataset_id": s.get("origin_dataset_id") or cid,
+                             "license": s.get("license") or _licence(ds)} for s in ds.info.get("sources", [])
                             if s.get("sha256") not in {x.get("sha256") for x in sources}]
         episodes = pl.concat(frames, how="diagonal_relaxed")
         win_cols = [c for c in datasets[0].windows().collect_schema().names()
                     if c not in ("episode_id", "source", "robot", "object", "surface", "mu_source", "domain", "split",
                                  "mass_kg", "mu")]
         n_samples = int(sum(episodes["n_samples"].to_list()))
-        settings = {"window": datasets[0].info["window"], "masks": datasets[0].info["masks"]}
+        settings = {"window": datasets[0].info["window"], "masks": datasets[0].info["masks"],
+                    "episode_id_rule": id_rules.pop() if len(id_rules) == 1 else "mixed"}
         parts = Parts(samples_files=samples_files, windows_files=windows_files, sources=sources,
                       sample_summaries=summarize_files(staging, samples_files, SAMPLE_STATS),
                       window_summaries=summarize_files(staging, windows_files, win_cols),
                       n_samples=n_samples, settings=settings, known_checksums=known)
-        merged_rules = rules or SplitRules.from_dict(datasets[0].info["splits"])
+        merged_rules = rules or SplitRules.from_dict(datasets[0].info["splits"], stored=True)
         # each input's robot profiles (its sources keep theirs, values included: nothing is pooled)
         inputs_doc = [{"content_id": cid, "name": ds.info.get("name", ""), "format_version": ds.format_version,
+                       "license": _licence(ds), "creator": ds.info.get("creator"),
                        "episodes": int(ds.info.get("counts", {}).get("episodes", 0)),
                        "robot_profiles": [{"name": p["name"], "id": p["id"]}
                                           for p in robot_profiles(ds.info.get("sources", []))]}
                       for ds, cid in zip(datasets, ids)]
         new_id = finish(staging, episodes, parts, rules=merged_rules,
                         name=name if name is not None else target.name,
-                        license=license if license is not None else _common_license(datasets),
+                        license=out_licence, creator=creator if creator is not None else _common(datasets, "creator"),
+                        citation=citation if citation is not None else _common(datasets, "citation"),
                         operation={"operation": "merge", "inputs": inputs_doc, "duplicates_dropped": duplicates})
     result = open_dataset(out)
     return MergeReport(out=Path(out), content_id=new_id, inputs=inputs_doc, episodes=episodes.height,
                        duplicates_dropped=duplicates, counts=result.info["counts"])
 
-
-def _common_license(datasets: list[Dataset]) -> str:
-    licences = sorted({str(ds.info.get("license") or "unspecified") for ds in datasets})
-    return licences[0] if len(licences) == 1 else "mixed: " + "; ".join(licences)

@@ -6,8 +6,12 @@ imports ``convert``. Rules are plain frozen dataclasses stored in meta/info.json
 - Domain: ``seen`` when mass and μ are both inside their seen ranges; ``ood_m`` / ``ood_mu`` /
   ``ood_m_mu`` when one or both are outside; ``unknown`` when a label is missing.
 - Split: only seen-domain pushes from sources that are not test-only are split into
-  train/val/test; everything else is ``test``. Splitting is by group (default: the push itself),
-  so no sample of one push — or one group — is in two splits. ``hash`` (default) gives each group
+  train/val/test; everything else is ``test``. Splitting is by group, so no sample of one push —
+  or one group — is in two splits. The grouping rule: simulated (and every non-real) push by
+  ``group_by`` (default: the push, its episode id); a real push by ``real_group_by`` (default:
+  its condition, object + mass + surface, so one condition never straddles two splits). Rules
+  stored without ``real_group_by`` (formats 1.0/1.1) group real pushes by ``group_by`` as they did.
+  The split of a group depends only on the seed and the group key (``hash``). ``hash`` (default) gives each group
   a split from a seeded hash of its key: stable when pushes are appended or datasets merged.
   ``shuffle`` gives exact proportions from a seeded permutation of the sorted group keys.
 """
@@ -25,6 +29,7 @@ from phypush_data.errors import InputError
 DOMAINS = ("seen", "ood_m", "ood_mu", "ood_m_mu", "unknown")
 SPLITS = ("train", "val", "test")
 SplitMethod = Literal["hash", "shuffle"]
+REAL_GROUP_BY = ("object", "mass_kg", "surface")  # one real condition
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,8 @@ class SplitRules:
     val: float = 0.08
     test: float = 0.20
     group_by: tuple[str, ...] = ("episode_id",)
+    # None: real pushes group by ``group_by`` (the rule of formats 1.0/1.1)
+    real_group_by: tuple[str, ...] | None = REAL_GROUP_BY
     method: SplitMethod = "hash"
     test_only_sources: tuple[str, ...] = ("real",)
     domains: DomainRanges = field(default_factory=DomainRanges)
@@ -78,18 +85,25 @@ class SplitRules:
             raise InputError(f"split method {self.method!r} is not 'hash' or 'shuffle'")
         if not self.group_by:
             raise InputError("split group_by needs at least one column (e.g. episode_id)")
+        if self.real_group_by is not None and not self.real_group_by:
+            raise InputError("split real_group_by needs at least one column (e.g. object, mass_kg, surface)")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "fractions": {"train": self.train, "val": self.val, "test": self.test},
-                "group_by": list(self.group_by), "method": self.method,
-                "test_only_sources": list(self.test_only_sources), "domains": self.domains.to_dict()}
+        d = {"seed": self.seed, "fractions": {"train": self.train, "val": self.val, "test": self.test},
+             "group_by": list(self.group_by), "method": self.method,
+             "test_only_sources": list(self.test_only_sources), "domains": self.domains.to_dict()}
+        if self.real_group_by is not None:  # absent: the 1.0/1.1 rule (an old dataset's dict stays as it was)
+            d["real_group_by"] = list(self.real_group_by)
+        return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SplitRules":
-        """Build from the info.json / config-file form; unknown keys are an error (typos)."""
+    def from_dict(cls, d: dict[str, Any], *, stored: bool = False) -> "SplitRules":
+        """Build from the info.json / config-file form; unknown keys are an error (typos).
+        ``stored``: ``d`` is a dataset's info.json rules, where a missing ``real_group_by`` means
+        the 1.0/1.1 rule; in a config file it means the default."""
         if not isinstance(d, dict) or not isinstance(d.get("fractions", {}), dict):
             raise InputError(f"split rules must be a table with a 'fractions' table, got {d!r}"[:200])
-        known = {"seed", "fractions", "group_by", "method", "test_only_sources", "domains"}
+        known = {"seed", "fractions", "group_by", "real_group_by", "method", "test_only_sources", "domains"}
         unknown = set(d) - known
         if unknown:
             raise InputError(f"unknown split rule key(s) {sorted(unknown)}; known: {sorted(known)}")
@@ -102,11 +116,20 @@ class SplitRules:
                        train=float(fr.get("train", base.train)), val=float(fr.get("val", base.val)),
                        test=float(fr.get("test", base.test)),
                        group_by=tuple(str(c) for c in d.get("group_by", base.group_by)),
+                       real_group_by=_real_group_by(d) if stored or "real_group_by" in d else REAL_GROUP_BY,
                        method=d.get("method", base.method),
                        test_only_sources=tuple(str(s) for s in d.get("test_only_sources", base.test_only_sources)),
                        domains=DomainRanges.from_dict(d.get("domains", {})))
         except (TypeError, ValueError) as exc:
             raise InputError(f"bad split rules ({exc})") from None
+
+
+def _real_group_by(d: dict[str, Any]) -> tuple[str, ...] | None:
+    """Stored rules without the key are a 1.0/1.1 dataset's (real pushes grouped like the others);
+    an explicit null asks for that rule too."""
+    if "real_group_by" not in d or d["real_group_by"] is None:
+        return None
+    return tuple(str(c) for c in d["real_group_by"])
 
 
 def domain_expr(ranges: DomainRanges) -> pl.Expr:
@@ -121,12 +144,22 @@ def domain_expr(ranges: DomainRanges) -> pl.Expr:
             .otherwise(pl.lit("ood_m_mu")))
 
 
-def _group_keys(df: pl.DataFrame, group_by: tuple[str, ...]) -> pl.Series:
+def _key_expr(df: pl.DataFrame, group_by: tuple[str, ...], name: str) -> pl.Expr:
     missing = [c for c in group_by if c not in df.columns]
     if missing:
-        raise InputError(f"split group_by column(s) {missing} are not episode columns")
+        raise InputError(f"split {name} column(s) {missing} are not episode columns")
     parts = [pl.col(c).cast(pl.String).fill_null("<null>") for c in group_by]
-    return df.select(pl.concat_str(parts, separator="\x1f").alias("key"))["key"]
+    return pl.concat_str(parts, separator="\x1f")
+
+
+def _group_keys(df: pl.DataFrame, rules: "SplitRules") -> pl.Series:
+    """Each episode's group key. Real groups are prefixed so a condition's key can never equal a
+    simulated push's key."""
+    key = _key_expr(df, rules.group_by, "group_by")
+    if rules.real_group_by is not None and bool((df["source"] == "real").any()):
+        real = pl.concat_str([pl.lit("real\x1d"), _key_expr(df, rules.real_group_by, "real_group_by")])
+        key = pl.when(pl.col("source") == "real").then(real).otherwise(key)
+    return df.select(key.alias("key"))["key"]
 
 
 def _hash_unit(seed: int, keys: list[str]) -> np.ndarray:
@@ -142,7 +175,7 @@ def assign(episodes: pl.DataFrame, rules: SplitRules) -> pl.DataFrame:
     df = episodes.with_columns(domain_expr(rules.domains).alias("domain"))
     if df.height == 0:
         return df.with_columns(pl.lit("test").alias("split"))
-    keys = _group_keys(df, rules.group_by)
+    keys = _group_keys(df, rules)
     forced = (pl.col("domain") != "seen") | pl.col("source").is_in(list(rules.test_only_sources))
     groups = (df.select(keys.alias("key"), forced.alias("forced"))
               .group_by("key").agg(pl.col("forced").any()).sort("key"))

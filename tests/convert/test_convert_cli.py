@@ -33,7 +33,7 @@ def test_convert_inspect_merge_round_trip(recordings, tmp_path, capsys):
     code, out, _ = run(capsys, "inspect", str(tmp_path / "b"), "--json")
     assert json.loads(out)["content_id"] == report["content_id"]
     code, out, _ = run(capsys, "merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "m"),
-                       "--json")
+                       "--json", "--license", "CC-BY-4.0")  # a is unlicensed: the merge needs one
     merged = json.loads(out)
     assert code == 0 and merged["episodes"] == 204 and len(merged["inputs"]) == 2
 

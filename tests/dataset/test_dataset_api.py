@@ -34,7 +34,8 @@ def test_tables_have_the_contract_columns(small_dataset):
         assert w[name] == pl.Array(pl.Float32, 60), name
     for name in ("episode_id", "mass_kg", "mu", "domain", "split"):
         assert name in w
-    assert ds.info["format_version"] == "1.1.0" and ds.info["tables"]["samples"]["features"]["v_ee_mps"]["unit"] == "m/s"
+    assert ds.info["format_version"] == "1.2.0"
+    assert ds.info["tables"]["samples"]["features"]["v_ee_mps"]["unit"] == "m/s"
 
 
 def test_windows_filters_by_split_and_domain(small_dataset):

@@ -45,11 +45,17 @@ def test_missing_and_unlisted_files(dataset_copy):
         verify(dataset_copy)
 
 
-def test_content_id_is_the_manifest_hash(small_dataset, dataset_copy):
+def test_content_id_is_the_content_manifest_hash(small_dataset, dataset_copy):
     assert content_id(small_dataset) == content_id(dataset_copy) == open_dataset(small_dataset).content_id
     m = dataset_copy / "manifest.sha256"
-    m.write_text(m.read_text().replace("README.md", "README.MD"))
+    m.write_text(m.read_text().replace("README.md", "README.MD"))  # the card is not content (format 1.2)
+    assert content_id(dataset_copy) == content_id(small_dataset)
+    c = dataset_copy / "meta" / "content.sha256"
+    text = c.read_text()
+    c.write_text(("0" if text[0] != "0" else "1") + text[1:])
     assert content_id(dataset_copy) != content_id(small_dataset)
+    with pytest.raises(ChecksumError):
+        verify(dataset_copy)
 
 
 def test_stats_describe_every_feature(small_dataset):

@@ -14,7 +14,8 @@ def frame(n=2000, seed=0, source="sim"):
     rng = np.random.default_rng(seed)
     return pl.DataFrame({"episode_id": [f"e{seed}-{i:05d}" for i in range(n)],
                          "mass_kg": rng.uniform(0.2, 3.0, n), "mu": rng.uniform(0.15, 0.7, n),
-                         "source": [source] * n, "object": [f"obj{i % 37}" for i in range(n)]})
+                         "source": [source] * n, "object": [f"obj{i % 37}" for i in range(n)],
+                         "surface": ["table"] * n})
 
 
 def test_domain_boundaries_are_closed_and_unknown_is_explicit():

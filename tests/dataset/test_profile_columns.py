@@ -58,7 +58,7 @@ def test_a_profile_file_travels_to_the_header_and_the_episode_columns(runs):
     assert eps["robot_profile_id"].to_list() == [read.content_id()] * 3 == [LAB.content_id()] * 3
     assert eps["randomized"].null_count() == 3  # simulated at the profile: nothing drawn
     ds = open_dataset(datasets["lab"])
-    assert ds.format_version == FORMAT_VERSION == "1.1.0"
+    assert ds.format_version == FORMAT_VERSION == "1.2.0"
     (source,) = ds.info["sources"]
     assert source["robot_profile"] == {"name": "lab_b_panda", "id": LAB.content_id(),
                                        "values": {k: list(v) if isinstance(v, tuple) else v for k, v in LAB.values}}
@@ -108,7 +108,7 @@ def test_merge_keeps_one_profile_per_source_and_opens_1_0_datasets(runs, tmp_pat
     _, datasets = runs
     golden = tmp_path / "golden"
     shutil.copytree(GOLDEN, golden)
-    report = merge([datasets["lab"], datasets["dr"], golden], tmp_path / "merged")
+    report = merge([datasets["lab"], datasets["dr"], golden], tmp_path / "merged", license="CC0-1.0")
     ds = open_dataset(tmp_path / "merged")
     profiles = [s.get("robot_profile", {}).get("name") for s in ds.info["sources"]]
     assert profiles == ["lab_b_panda", "franka_panda_default", None, None]  # golden: real + old sim
