@@ -104,9 +104,19 @@ def build_training(run: RunConfig, steps_per_epoch: int, device: torch.device | 
     torch.manual_seed(tc.seed)
     model = PhyPushEstimator(run.model).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.peak_lr, weight_decay=tc.weight_decay)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.peak_lr, total_steps=tc.epochs * steps_per_epoch,
-                                                pct_start=tc.pct_start, anneal_strategy="cos")
-    return model, opt, sched
+    return model, opt, one_cycle(opt, tc.peak_lr, tc.epochs * steps_per_epoch, tc.pct_start)
+
+
+def one_cycle(opt: torch.optim.Optimizer, peak_lr: float, total_steps: int, pct_start: float):
+    """OneCycle LR over ``total_steps``, with at least two warm-up steps and one annealing step.
+
+    torch's OneCycleLR divides by the warm-up length, so a short run (a small dataset: 10 steps at
+    pct_start 0.1 is a one-step warm-up) raised ZeroDivisionError; fewer than 3 steps get a constant LR."""
+    if total_steps < 3:
+        return torch.optim.lr_scheduler.LambdaLR(opt, lambda step: 1.0)
+    pct = min(max(pct_start, 2.0 / total_steps), (total_steps - 1.0) / total_steps)
+    return torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=peak_lr, total_steps=total_steps, pct_start=pct,
+                                               anneal_strategy="cos")
 
 
 def optimizer_step(step_model: torch.nn.Module, model: PhyPushEstimator, opt: torch.optim.Optimizer,

@@ -104,3 +104,20 @@ def test_recipes():
     from phypush_model.config import LossConfig
 
     assert LossConfig().anneal_epochs(fast.epochs) == (round(0.3 * fast.epochs), round(0.6 * fast.epochs))
+
+
+def test_short_schedules_train_instead_of_dividing_by_zero():
+    """A small dataset makes a short schedule (10 steps at pct_start 0.1 was a ZeroDivisionError)."""
+    import torch
+
+    from phypush_model.train import one_cycle
+
+    for total in (1, 2, 3, 10, 11, 200):
+        opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+        sched = one_cycle(opt, 1e-3, total, 0.1)
+        lrs = []
+        for _ in range(total):
+            opt.step()
+            lrs.append(opt.param_groups[0]["lr"])
+            sched.step()
+        assert all(0 < lr <= 1e-3 + 1e-12 for lr in lrs), (total, lrs)
