@@ -163,6 +163,15 @@ def main() -> int:
             "target_s_for_31759_pushes": SIMULATION_S * TARGET_FRACTION,
         })
         result["meets_convert_target"] = result["extrapolated_s_for_31759_pushes"] <= result["target_s_for_31759_pushes"]
+        # the LeRobot v3 export of the same dataset, next to convert (benchmarks/export.py has more detail)
+        from phypush_data.export.lerobot import export_lerobot
+
+        t0 = time.perf_counter()
+        export_lerobot(out, scratch / "lerobot", license="CC0-1.0")
+        export_s = time.perf_counter() - t0
+        result["lerobot_export_s"] = round(export_s, 3)
+        result["lerobot_export_pushes_per_s"] = round(pushes / export_s, 1)
+        result["ratio_export_to_convert"] = round(export_s / convert_s, 2)
         loader = windows_per_second(out, args.windows, args.loader_seconds)
         result["torch"] = {k: (round(v) if isinstance(v, float) else v) for k, v in loader.items()}
         best = max(v for k, v in loader.items() if "shuffled" in k)  # training order, not sequential views
