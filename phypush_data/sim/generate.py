@@ -223,12 +223,27 @@ def _acquire(out_dir: Path) -> int:
     return fd
 
 
+# Options a user sets; derived ones (duration_s follows the profile and the randomization) are named
+# only when nothing a user chose differs, so a refusal names the flag that changed.
+_CHOSEN_FIRST = ("randomization", "profile", "n_pushes", "seed", "scene", "contact", "speed_mps",
+                 "mass_range_kg", "mu_range")
+
+
 def _first_difference(stored, wanted, prefix: str = "") -> str:
     if isinstance(stored, dict) and isinstance(wanted, dict):
-        for key in sorted(set(stored) | set(wanted)):
+        keys = set(stored) | set(wanted)
+        for key in [k for k in _CHOSEN_FIRST if k in keys] + sorted(keys - set(_CHOSEN_FIRST)):
             if stored.get(key) != wanted.get(key):
                 return _first_difference(stored.get(key), wanted.get(key), f"{prefix}{key}.")
-    return f"{prefix.rstrip('.') or 'value'}: stored {stored!r}, now {wanted!r}"
+    return f"{prefix.rstrip('.') or 'value'}: stored {_brief(stored)}, now {_brief(wanted)}"
+
+
+def _brief(value) -> str:
+    """A short form for an error line: a named table (a profile, a randomization) by its name."""
+    if isinstance(value, dict) and isinstance(value.get("name"), str):
+        return repr(value["name"])
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def session_info(config: GenerateConfig, shard: int) -> SessionInfo:

@@ -96,3 +96,16 @@ def test_progress_off_a_terminal_writes_no_carriage_returns(tmp_path):
     assert done.returncode == 0, done.stderr
     assert b"\r" not in done.stderr and done.stderr == b""
     assert done.stdout.startswith(f"{N_PUSHES} pushes in ".encode())
+
+
+def test_a_rerun_with_other_options_names_the_option_that_changed(tmp_path, capsys):
+    """Adding --randomize also changes the derived push duration: the refusal names the flag, briefly."""
+    from phypush_cli.data import main
+
+    out = tmp_path / "sim"
+    assert main(["record", "sim", "--n", "2", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["record", "sim", "--n", "2", "--out", str(out), "--randomize", "default", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "push.randomization: stored None, now 'franka_panda_default_randomization'" in err
+    assert "\n" not in err and len(err) < 400
