@@ -26,3 +26,18 @@ def window(push) -> tuple[slice, slice]:
     """(transient, steady) halves of the model window of a push."""
     start = push.contact_index - PRE
     return slice(start, start + HALF), slice(start + HALF, start + 2 * HALF)
+
+
+def with_command_step(monkeypatch, at_sample: int, factor: float = 1.3) -> None:
+    """From the command computed at sample ``at_sample`` on, every joint-speed command × factor."""
+    import phypush_data.sim.push as push_module
+
+    original = push_module.joint_velocity_command
+    calls = {"n": 0}
+
+    def stepped(*args, **kwargs):
+        cmd, twist = original(*args, **kwargs)
+        k, calls["n"] = calls["n"], calls["n"] + 1
+        return (cmd * factor if k >= at_sample else cmd), twist
+
+    monkeypatch.setattr(push_module, "joint_velocity_command", stepped)

@@ -13,12 +13,12 @@ import mujoco
 import numpy as np
 import pytest
 
-import phypush_data.sim.push as push_module
 from phypush_data.errors import InputError
 from phypush_data.robot.profile import PARAMETERS, default_profile, load_profile, save_profile
 from phypush_data.robot.kinematics import ASSETS_DIR
 from phypush_data.sim.push import PushConfig, PushParams, nominal_contact_s, simulate_pushes
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
+from sim_cases import with_command_step
 
 BASE = default_profile()
 PUSH = PushParams(0, 1.3, 0.35, cube_offset_m=0.0004)
@@ -172,18 +172,6 @@ def test_speed_scale_sets_the_steady_speed_and_keeps_the_nominal_command():
     assert np.allclose(slow.ee.cmd_linear_velocity_mps[:, 1], 0.08) and slow.header.commanded_speed_mps == 0.08
 
 
-def _with_command_step(monkeypatch, at_sample: int, factor: float = 1.3):
-    """From the command computed at sample ``at_sample`` on, every joint-speed command × factor."""
-    original = push_module.joint_velocity_command
-    calls = {"n": 0}
-
-    def stepped(*args, **kwargs):
-        cmd, twist = original(*args, **kwargs)
-        k, calls["n"] = calls["n"], calls["n"] + 1
-        return (cmd * factor if k >= at_sample else cmd), twist
-
-    monkeypatch.setattr(push_module, "joint_velocity_command", stepped)
-
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.004, 0.006, 0.01, 0.016, 0.02])
 def test_latency_applies_the_command_after_whole_physics_steps(monkeypatch, latency_s):
@@ -191,7 +179,7 @@ def test_latency_applies_the_command_after_whole_physics_steps(monkeypatch, late
     at = 10
     plain = _push(profile)
     with monkeypatch.context() as m:
-        _with_command_step(m, at)
+        with_command_step(m, at)
         stepped = _push(profile)
     differs = np.flatnonzero((stepped.ee.joint_velocity_radps != plain.ee.joint_velocity_radps).any(axis=1))
     # the command of sample `at` first acts in physics step at·5 + d; record j is the state after

@@ -13,7 +13,6 @@ import mujoco
 import numpy as np
 import pytest
 
-import phypush_data.sim.push as push_module
 from phypush_cli.data import main as data_main
 from phypush_data.recording import read_recording
 from phypush_data.robot.profile import load_profile
@@ -28,6 +27,7 @@ from phypush_data.sim.generate import GenerateConfig, generate, shard_path
 from phypush_data.robot.kinematics import ASSETS_DIR
 from phypush_data.sim.push import PushConfig, PushParams, nominal_contact_s, sample_push_params, simulate_pushes
 from phypush_data.sim.scene import ContactMode, SceneKind, load_scene
+from sim_cases import with_command_step
 
 # The mechanism tests run at the hand-calibrated MJCF values (speed_scale 1, the MJCF's dynamics), so
 # a compiled model can be compared with the raw MJCF and speeds with the command, whatever the
@@ -291,24 +291,13 @@ def test_noise_has_the_drawn_sigma_and_the_ar_model_and_touches_only_the_measure
     assert y.header.randomized[0].name == "noise_sigma_mps" and len(y.header.randomized) == 1  # no noise: no model
 
 
-def _with_command_step(monkeypatch, at_sample: int, factor: float = 1.3):
-    original = push_module.joint_velocity_command
-    calls = {"n": 0}
-
-    def stepped(*args, **kwargs):
-        cmd, twist = original(*args, **kwargs)
-        k, calls["n"] = calls["n"], calls["n"] + 1
-        return (cmd * factor if k >= at_sample else cmd), twist
-
-    monkeypatch.setattr(push_module, "joint_velocity_command", stepped)
-
 
 def test_each_push_applies_its_own_latency_in_whole_physics_steps(monkeypatch):
     config = PushConfig(profile=BASE, randomization=parse_randomization(_file(_entry("command_latency_s", "range", 0.0, 0.02, "s"))))
     params = _params(config, 6, 5)
     plain = simulate_pushes(config, params, seed=6, nthread=2)
     with monkeypatch.context() as m:
-        _with_command_step(m, 10)
+        with_command_step(m, 10)
         stepped = simulate_pushes(config, params, seed=6, nthread=2)
     for p, a, b in zip(params, plain, stepped):
         d = round(p.randomized.profile.get("command_latency_s") / 0.002)
