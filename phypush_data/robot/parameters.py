@@ -7,6 +7,7 @@ reads, validates and writes files against it. The values themselves live only in
 from __future__ import annotations
 
 import datetime
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -160,3 +161,19 @@ def vector_labels(names: Sequence[str]) -> list[str]:
         else:
             labels += [name] if size == 1 else [f"{name}[{i}]" for i in range(size)]
     return labels
+
+
+def check_document_header(doc: Any, *, keys: Sequence[str], format_name: str, kind: str, fail) -> None:
+    """The checks every versioned TOML document of ``robot/`` starts with: a table, no unknown
+    top-level key, and exactly ``format_name``. ``kind`` names the document in the messages
+    ("a profile"); ``fail(key, message)`` builds the error of its own type."""
+    if not isinstance(doc, Mapping):
+        raise fail("document", f"expected a table, got {type(doc).__name__}")
+    unknown = [k for k in doc if k not in keys]
+    if unknown:
+        raise fail(unknown[0], f"unknown key ({kind} has {', '.join(keys)})")
+    fmt = doc.get("format")
+    if fmt is None:
+        raise fail("format", f"missing ({kind} starts with format = {json.dumps(format_name)})")
+    if fmt != format_name:
+        raise fail("format", f"{fmt!r} is not a format this build reads (it reads {format_name!r})")

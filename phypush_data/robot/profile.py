@@ -43,6 +43,7 @@ from phypush_data.robot.parameters import (  # noqa: F401  (ParameterSpec, vecto
     PARAMETERS,
     BadValue,
     ParameterSpec,
+    check_document_header,
     ProfileError,
     normalise_value,
     parse_elements,
@@ -203,16 +204,7 @@ def _from_mapping(doc: Mapping, path: str | Path | None) -> RobotProfile:
     def fail(key: str, message: str) -> ProfileError:
         return ProfileError(f"{key}: {message}".replace("\n", " "), path=path)
 
-    if not isinstance(doc, Mapping):
-        raise fail("document", f"expected a table, got {type(doc).__name__}")
-    unknown = [k for k in doc if k not in _TOP_KEYS]
-    if unknown:
-        raise fail(unknown[0], f"unknown key (a profile has {', '.join(_TOP_KEYS)})")
-    fmt = doc.get("format")
-    if fmt is None:
-        raise fail("format", f"missing (a profile starts with format = {json.dumps(PROFILE_FORMAT)})")
-    if fmt != PROFILE_FORMAT:
-        raise fail("format", f"{fmt!r} is not a format this build reads (it reads {PROFILE_FORMAT!r})")
+    check_document_header(doc, keys=_TOP_KEYS, format_name=PROFILE_FORMAT, kind="a profile", fail=fail)
     for key in ("name", "robot"):
         if not isinstance(doc.get(key), str):
             raise fail(key, f"missing or not a string ({doc.get(key)!r})")

@@ -42,7 +42,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from phypush_data.errors import InputError, PhyPushError
-from phypush_data.robot.parameters import PARAMETERS, ParameterSpec
+from phypush_data.robot.parameters import PARAMETERS, ParameterSpec, check_document_header
 from phypush_data.robot.profile import PROFILES_DIR, RobotProfile
 
 RANDOMIZATION_FORMAT = "phypush-randomization/1"
@@ -305,16 +305,8 @@ def _from_mapping(doc: Mapping, path: str | Path | None) -> Randomization:
     def fail(key: str, message: str) -> RandomizationError:
         return RandomizationError(f"{key}: {message}".replace("\n", " "), path=path)
 
-    if not isinstance(doc, Mapping):
-        raise fail("document", f"expected a table, got {type(doc).__name__}")
-    unknown = [k for k in doc if k not in _TOP_KEYS]
-    if unknown:
-        raise fail(unknown[0], f"unknown key (a randomization file has {', '.join(_TOP_KEYS)})")
-    fmt = doc.get("format")
-    if fmt is None:
-        raise fail("format", f"missing (a randomization file starts with format = {json.dumps(RANDOMIZATION_FORMAT)})")
-    if fmt != RANDOMIZATION_FORMAT:
-        raise fail("format", f"{fmt!r} is not a format this build reads (it reads {RANDOMIZATION_FORMAT!r})")
+    check_document_header(doc, keys=_TOP_KEYS, format_name=RANDOMIZATION_FORMAT, kind="a randomization file",
+                          fail=fail)
     if not isinstance(doc.get("name"), str) or not doc["name"].strip():
         raise fail("name", f"missing or not a non-empty string ({doc.get('name')!r})")
     description = doc.get("description", "")
