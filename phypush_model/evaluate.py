@@ -56,7 +56,7 @@ def training_rows(ws: WindowSet) -> np.ndarray:
             & np.isfinite(mass_kg) & np.isfinite(mu))
 
 
-def _unique_name(name: str, taken: dict[str, Any]) -> str:
+def unique_name(name: str, taken: dict[str, Any]) -> str:
     out, k = name, 2
     while out in taken:
         out, k = f"{name}-{k}", k + 1
@@ -142,11 +142,12 @@ def co_estimation(models: dict[str, dict], meta: dict[str, dict]) -> dict[str, A
     return rows
 
 
-def _json_safe(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
+    """JSON-ready copy: numpy scalars as Python numbers, NaN and inf as None."""
     if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, (float, np.floating)):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, np.integer):
@@ -176,13 +177,13 @@ def evaluate(dataset: Any, runs: Iterable[str | Path] = (), baselines: Iterable[
     meta: dict[str, dict[str, Any]] = {}
     for run in runs:
         pm, pmu, info = _run_predictions(run, eval_ws)
-        name = _unique_name(Path(run).name or str(run), meta)
+        name = unique_name(Path(run).name or str(run), meta)
         predictions[name], meta[name] = (pm, pmu), info
     for b in baselines:
         if train.n == 0:
             raise InputError("baselines need labelled seen-domain training windows (split train)")
         pm, pmu, info = _baseline_predictions(b, eval_ws, train)
-        name = _unique_name(b, meta)
+        name = unique_name(b, meta)
         predictions[name], meta[name] = (pm, pmu), info
     mass_kg, mu = eval_ws.labels()
     sim_rows = np.logical_or.reduce([m for d, m in masks.items() if d != "real"] or [~rows[rows]])
@@ -197,7 +198,7 @@ def evaluate(dataset: Any, runs: Iterable[str | Path] = (), baselines: Iterable[
     report["co_estimation"] = co_estimation(report["models"], meta)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    report = _json_safe(report)
+    report = json_safe(report)
     if plots:
         from phypush_model.plots import scatter_plot
 

@@ -28,12 +28,14 @@ from typing import Any, Iterable
 
 import numpy as np
 import polars as pl
+from scipy import stats
 
 from phypush_data.errors import InputError
 from phypush_model import metrics
 from phypush_model.checkpoint import atomic_write_text, load_model, write_json
 from phypush_model.config import GRAVITY_MPS2, MASS_RANGE_KG, MU_RANGE
 from phypush_model.data import open_any, windows_to_set
+from phypush_model.evaluate import json_safe, unique_name
 
 # Spread of the labels over the published real conditions (facts §2: 47 object-surface pairs).
 REAL_RANGES = {"mass_kg": 1.681, "mu": 0.3046}
@@ -85,16 +87,6 @@ def condition_table(pred_m: np.ndarray, pred_mu: np.ndarray, cond: pl.DataFrame)
     return rows
 
 
-def _ranks(x: np.ndarray) -> np.ndarray:
-    order = np.argsort(x, kind="stable")
-    ranks = np.empty(len(x))
-    ranks[order] = np.arange(len(x))
-    for value in np.unique(x):  # ties share their mean rank
-        tie = x == value
-        ranks[tie] = ranks[tie].mean()
-    return ranks
-
-
 def mu_correlation(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Condition-level Pearson/Spearman of mean μ̂ with μ, and whether μ̂ orders the conditions."""
     true = np.array([r["mu"] for r in rows])
@@ -103,8 +95,8 @@ def mu_correlation(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {"n_conditions": int(ok.sum()), "pearson": None, "spearman": None}
     true, pred = true[ok], pred[ok]
     if true.size >= 3 and np.ptp(true) > 0 and np.ptp(pred) > 0:
-        out["pearson"] = float(np.corrcoef(true, pred)[0, 1])
-        out["spearman"] = float(np.corrcoef(_ranks(true), _ranks(pred))[0, 1])
+        out["pearson"] = float(stats.pearsonr(true, pred).statistic)
+        out["spearman"] = float(stats.spearmanr(true, pred).statistic)
     # "same order": every pair of conditions with different μ is ordered the same way by μ̂
     pairs = [(i, j) for i in range(len(true)) for j in range(i + 1, len(true)) if true[i] != true[j]]
     out["pairs_in_order"] = int(sum((true[i] - true[j]) * (pred[i] - pred[j]) > 0 for i, j in pairs))
@@ -146,9 +138,7 @@ def evaluate_real(dataset: Any, runs: Iterable[str | Path], *, out: str | Path |
         pred = model.predict(ws.batch.velocity_mps)
         pm, pmu = pred.mass_kg.double().numpy(), pred.mu.double().numpy()
         rows = condition_table(pm, pmu, cond)
-        name = Path(run).name or str(run)
-        while name in report["models"]:
-            name += "+"
+        name = unique_name(Path(run).name or str(run), report["models"])
         report["models"][name] = {
             "run_dir": str(run), "conditions": rows, "pooled": pooled_scores(pm, pmu, mass_kg, mu),
             "mu_correlation": mu_correlation(rows),
@@ -157,7 +147,7 @@ def evaluate_real(dataset: Any, runs: Iterable[str | Path], *, out: str | Path |
     report["conditions"] = [{k: r[k] for k in ("key", "object", "surface", "mass_kg", "mu", "n")}
                             for r in first["conditions"]]
     report["constant_mu"] = constant_mu_reference(mass_kg, mu, first["conditions"])
-    report = _finite_or_none(report)
+    report = json_safe(report)
     if out is not None:
         out_dir = Path(out)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -169,16 +159,6 @@ def evaluate_real(dataset: Any, runs: Iterable[str | Path], *, out: str | Path |
         write_json(out_dir / "report_real.json", report)
         atomic_write_text(out_dir / "report_real.md", render_real_markdown(report))
     return report
-
-
-def _finite_or_none(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite_or_none(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def _f(x: Any, digits: int = 3) -> str:
