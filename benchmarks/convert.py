@@ -122,14 +122,15 @@ def main() -> int:
     p.add_argument("--keep", type=Path, help="keep the dataset here")
     args = p.parse_args()
 
-    from phypush_data.convert.build import collect_inputs, convert
+    from phypush_data.convert.build import convert
+    from phypush_data.recording import find_recordings
 
     scratch = Path(tempfile.mkdtemp(prefix="phypush-bench-"))
     result: dict = {"benchmark": "convert", "cpu_count": os.cpu_count(), "workers": args.workers,
                     "versions": versions(), "load_average_at_start": [round(x, 2) for x in os.getloadavg()]}
     try:
         if args.recordings:
-            inputs = collect_inputs([args.recordings])
+            inputs = find_recordings([args.recordings])
             result["input"] = f"recordings under {args.recordings}"
         else:
             t0 = time.perf_counter()

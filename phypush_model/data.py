@@ -204,14 +204,10 @@ def _smooth(v: np.ndarray, samples: int) -> np.ndarray:
 
 
 def recording_files(path: str | Path) -> list[Path]:
-    """An ``.mcap`` file as given, or a folder's ``*.mcap`` files (recursively, sorted, no symlinks)."""
-    path = Path(path)
-    if not path.is_dir():
-        return [path]
-    found = sorted(p for p in path.rglob("*.mcap") if p.is_file() and not p.is_symlink())
-    if not found:
-        raise InputError("folder holds no .mcap recordings and no dataset (meta/info.json)", path=path)
-    return found
+    """An ``.mcap`` file as given, or a folder's ``*.mcap`` files (recursively, sorted): the converter's rule."""
+    from phypush_data.recording import find_recordings
+
+    return find_recordings([path])
 
 
 def is_dataset_folder(path: str | Path) -> bool:

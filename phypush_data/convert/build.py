@@ -23,6 +23,7 @@ from typing import Any, Callable, Iterable
 import polars as pl
 
 from phypush_data.convert.config import ConvertConfig
+from phypush_data.recording.files import find_recordings
 from phypush_data.convert.tables import episodes_table, windows_schema
 from phypush_data.convert.task import PARTS_DIR, SourceReport, Task, TaskResult, run_task
 from phypush_data.dataset import stats
@@ -33,7 +34,6 @@ from phypush_data.dataset.manifest import read_manifest, sha256_file
 from phypush_data.dataset.staging import link_or_copy, locked, staged
 from phypush_data.errors import DatasetError, InputError
 
-RECORDING_SUFFIX = ".mcap"
 Progress = Callable[[int], None]  # called with the input bytes just finished
 
 
@@ -61,30 +61,6 @@ class ConvertReport:
                              "problems": list(s.problems)} for s in self.sources],
                 "counts": self.counts, "bytes_in": self.bytes_in, "seconds": round(self.seconds, 3),
                 "cpu_s": round(self.cpu_s, 3), "workers": self.workers, "warnings": self.warnings}
-
-
-def collect_inputs(inputs: Iterable[str | Path]) -> list[Path]:
-    """Files as given, folders expanded to their ``*.mcap`` files (recursively, sorted)."""
-    out: list[Path] = []
-    for item in inputs:
-        path = Path(item)
-        if path.is_dir():
-            found = sorted(p for p in path.rglob(f"*{RECORDING_SUFFIX}") if p.is_file())
-            if not found:
-                raise InputError(f"no {RECORDING_SUFFIX} files in this folder", path=path)
-            out.extend(found)
-        elif path.exists():
-            out.append(path)
-        else:
-            raise InputError("no such file or folder", path=path)
-    seen: set[Path] = set()
-    unique = []
-    for p in out:
-        key = p.resolve()
-        if key not in seen:
-            seen.add(key)
-            unique.append(p)
-    return unique
 
 
 def _drop_duplicates(paths: list[Path]) -> tuple[list[Path], list[SourceReport]]:
@@ -184,7 +160,7 @@ def convert(inputs: Iterable[str | Path], out: str | Path, *, config: ConvertCon
     ``license`` (an SPDX id), ``creator`` and ``citation`` go into info.json, the card and
     croissant.json; when appending, a value not given keeps the dataset's."""
     t0, cpu0 = time.perf_counter(), time.process_time()
-    paths = collect_inputs(inputs)
+    paths = find_recordings(inputs)
     if not paths:
         raise InputError("no recordings given")
     paths, dup_reports = _drop_duplicates(paths)
