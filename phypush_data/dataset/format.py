@@ -33,6 +33,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from phypush_data.bounded import MIB, read_text_capped
 from phypush_data.dataset.paths import optional_file
 from phypush_data.errors import DatasetError, InputError, VersionError
 
@@ -241,6 +242,9 @@ def check_compatible(found: str, *, wanted_major: str | int = FORMAT_VERSION.spl
 
 
 # -- info.json --------------------------------------------------------------------------------------
+MAX_INFO_BYTES = 64 * MIB
+
+
 def read_info(root: str | Path) -> dict[str, Any]:
     path = Path(root) / INFO_PATH
     if not Path(root).is_dir():
@@ -249,15 +253,12 @@ def read_info(root: str | Path) -> dict[str, Any]:
     if optional_file(root, INFO_PATH, where=INFO_PATH) is None:
         raise DatasetError(f"not a PhyPush dataset: {INFO_PATH} is missing", path=root,
                            hint="create one with `phypush-data convert`")
+    # a genuine info.json is tens of kB even for a large merged dataset
+    text = read_text_capped(path, MAX_INFO_BYTES, what=INFO_PATH, error=DatasetError)
     try:
-        info = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"not a PhyPush dataset: {INFO_PATH} is missing", path=root,
-                           hint="create one with `phypush-data convert`") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        info = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise DatasetError(f"malformed JSON ({exc})", path=path) from None
-    except OSError as exc:
-        raise DatasetError(f"cannot read ({exc.strerror or exc})", path=path) from None
     if not isinstance(info, dict) or info.get("format") != FORMAT_NAME or "format_version" not in info:
         raise DatasetError(f"not a {FORMAT_NAME} info file (missing 'format'/'format_version')", path=path)
     check_info_shape(info, path)

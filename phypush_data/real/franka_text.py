@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from phypush_data.bounded import MIB, read_bytes_capped
 from phypush_data.errors import InputError
 
 _LINE_END = re.compile(r"\r\n|\r|\n")  # Windows, old Mac (CR only) and Unix line endings
+MAX_CSV_BYTES = 64 * MIB  # a published push log is about 30 kB
 
 
 @dataclass(frozen=True)
@@ -33,10 +35,7 @@ class CsvText:
 
 def read_lines(path: Path) -> CsvText:
     """The text lines of a CSV file (see the module doc for the line endings accepted)."""
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror or exc})", path=path) from None
+    data = read_bytes_capped(path, MAX_CSV_BYTES, what="file")
     if not data.strip():
         raise InputError("empty file", path=path)
     try:

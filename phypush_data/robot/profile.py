@@ -39,6 +39,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import tomli_w
 
+from phypush_data.bounded import MIB, read_text_capped
 from phypush_data.robot.parameters import (  # noqa: F401  (ParameterSpec, vector_*: public here too)
     PARAMETERS,
     BadValue,
@@ -251,10 +252,7 @@ def parse_profile(text: str, path: str | Path | None = None) -> RobotProfile:
 
 def load_profile(path: str | Path) -> RobotProfile:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"cannot read the profile: {exc}", path=path) from None
+    text = read_text_capped(path, MIB, what="the profile", error=ProfileError)  # a profile is ~2 kB
     return parse_profile(text, path)
 
 

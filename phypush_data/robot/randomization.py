@@ -41,6 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from phypush_data.bounded import MIB, read_text_capped
 from phypush_data.errors import InputError, PhyPushError
 from phypush_data.robot.parameters import PARAMETERS, ParameterSpec, check_document_header
 from phypush_data.robot.profile import PROFILES_DIR, RobotProfile
@@ -341,10 +342,7 @@ def parse_randomization(text: str, path: str | Path | None = None) -> Randomizat
 def load_randomization(path: str | Path) -> Randomization:
     """A randomization file; ``"default"`` names the shipped one (franka_panda_randomize.toml)."""
     path = DEFAULT_RANDOMIZATION_PATH if str(path) == "default" else Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RandomizationError(f"cannot read the randomization file: {exc}", path=path) from None
+    text = read_text_capped(path, MIB, what="the randomization file", error=RandomizationError)
     return parse_randomization(text, path)
 
 
