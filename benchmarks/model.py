@@ -10,6 +10,12 @@ torch.compile'd fast step. Epoch times are for ``--train-windows`` training wind
 
 Inference: one push (a 60-sample window) through ``Estimator`` (hand-fused path,
 inference_mode, one thread) and through the plain eager model, median and p99 latency.
+
+Physics model (``--model physics``, skip with ``--no-physics``): a real training run of the physics
+estimator (fast recipe, batch 64) on a converted dataset of ``--physics-pushes`` analytic stand-in pushes
+(``phypush_data.convert.synthetic``) in a temporary folder: samples/s of its epochs and the whole run's time;
+then ``Estimator.estimate`` on one push **with its 90 % interval** (the conformal bounds the run wrote),
+median and p99 latency, against the fused Transformer's in the same process.
 """
 from __future__ import annotations
 
@@ -140,6 +146,40 @@ def bench_inference(iters: int, tmp: Path) -> dict:
     return out
 
 
+def bench_physics(n_pushes: int, epochs: int, iters: int, tmp: Path, transformer_latency_ms: float | None) -> dict:
+    """Train a physics run on synthetic pushes, then time one push's estimate with its interval."""
+    from phypush_data.convert import convert, synthetic
+    from phypush_model.train import train
+
+    import numpy as np
+
+    threads = torch.get_num_threads()
+    synthetic.write_recording(tmp / "recordings" / "pushes.mcap", range(n_pushes), seed=5)
+    convert([tmp / "recordings"], tmp / "dataset", workers=1)
+    t = time.perf_counter()
+    train(tmp / "dataset", "data", out=tmp / "physics", architecture="physics", recipe_name="fast", epochs=epochs,
+          batch=64, progress=False)
+    run_s = time.perf_counter() - t
+    history = [json.loads(line) for line in (tmp / "physics" / "history.jsonl").read_text().splitlines()]
+    summary = json.loads((tmp / "physics" / "summary.json").read_text())
+    n_train = int(summary["train_windows"])
+    epoch_s = statistics.median(h["epoch_s"] for h in history if "epoch_s" in h)
+    torch.set_num_threads(1)
+    est = Estimator.load(tmp / "physics")
+    window = _batch(1).velocity_mps[0].numpy().astype(np.float64)
+    first = est.estimate(window)
+    latency = _latency(lambda _: est.estimate(window), None, iters)
+    torch.set_num_threads(threads)
+    out = {"pushes": n_pushes, "train_windows": n_train, "epochs": epochs, "run_s": run_s,
+           "epoch_s_median": epoch_s, "train_samples_per_s": n_train / epoch_s,
+           "steps_per_epoch": summary["steps_per_epoch"], "parameters": summary["parameters"],
+           "interval_present": first.mass_kg_lo is not None and first.mu_hi is not None,
+           "estimate_with_interval_1_thread": latency}
+    if transformer_latency_ms:
+        out["latency_ratio_vs_transformer_estimate"] = latency["median_ms"] / transformer_latency_ms
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rounds", type=int, default=5, help="alternating measurement rounds")
@@ -149,6 +189,9 @@ def main(argv=None) -> int:
                    help="training windows for epoch times (the full-size dataset's train split)")
     p.add_argument("--val-windows", type=int, default=987, help="validation windows for epoch times")
     p.add_argument("--inference-iters", type=int, default=500)
+    p.add_argument("--no-physics", action="store_true", help="skip the physics model's section")
+    p.add_argument("--physics-pushes", type=int, default=2000, help="synthetic pushes the physics run trains on")
+    p.add_argument("--physics-epochs", type=int, default=20)
     a = p.parse_args(argv)
     load_before = os.getloadavg()
     threads_training = torch.get_num_threads()
@@ -169,13 +212,18 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         inference = bench_inference(a.inference_iters, Path(tmp))
+    physics = None
+    if not a.no_physics:
+        with tempfile.TemporaryDirectory() as tmp:
+            physics = bench_physics(a.physics_pushes, a.physics_epochs, a.inference_iters, Path(tmp),
+                                    inference["estimate_call_end_to_end"]["median_ms"])
     print(json.dumps({
         "cpu_count": os.cpu_count(), "torch": torch.__version__, "torch_threads_training": threads_training,
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         "load_avg_before": load_before, "load_avg_after": os.getloadavg(),
         "training": train, "epoch_time": {**epochs, "train_windows": a.train_windows,
                                           "val_windows": a.val_windows, "val_pass_s": val_s},
-        "inference_single_push": inference}, indent=2))
+        "inference_single_push": inference, "physics_model": physics}, indent=2))
     return 0
 
 
