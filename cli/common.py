@@ -19,6 +19,11 @@ def add_command(subparsers, name: str, *, help: str, description: str, examples:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
+def fmt(x, digits: int = 3) -> str:
+    """A number for a one-line summary, "-" when missing."""
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
 def print_json(data) -> None:
     print(json.dumps(data, indent=2, default=str))
 

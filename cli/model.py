@@ -11,10 +11,10 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
-from phypush_cli import finetune_cmd
-from phypush_cli.common import add_command, non_negative_int, positive_int, run_main
+from phypush_cli import estimate_cmd, finetune_cmd
+from phypush_cli.common import add_command, fmt, non_negative_int, positive_int, run_main
 from phypush_data.errors import InputError
 
 PROG = "phypush-model"
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--split", help="dataset input: only this split")
     s.add_argument("--domain", help="dataset input: only this domain")
     s.add_argument("--json", action="store_true", help="print JSON")
-    s.set_defaults(func=_cmd_estimate)
+    s.set_defaults(func=estimate_cmd.run)
 
     c = add_command(sub, "intervals", help="calibrate a run's 90 %% intervals on the val split",
                     description="Write RUN/intervals.json: split-conformal calibration of the run's estimates on "
@@ -187,10 +187,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fmt(x: Any, digits: int = 3) -> str:
-    return "-" if x is None else f"{x:.{digits}f}"
-
-
 def _cmd_train(a: argparse.Namespace) -> int:
     if a.init:
         return finetune_cmd.run(a)
@@ -211,7 +207,7 @@ def _cmd_train(a: argparse.Namespace) -> int:
     else:
         v = result.best_val
         print(f"{result.run_dir}: {result.epochs_done} epochs, best epoch {result.best_epoch}: "
-              f"val NRMSE mass {_fmt(v.get('val_nrmse_mass'))}, mu {_fmt(v.get('val_nrmse_mu'))} "
+              f"val NRMSE mass {fmt(v.get('val_nrmse_mass'))}, mu {fmt(v.get('val_nrmse_mu'))} "
               f"({result.wall_s:.0f} s)")
     return 0
 
@@ -239,8 +235,8 @@ def _cmd_intervals(a: argparse.Namespace) -> int:
     else:
         cov = cal.val_coverage
         print(f"{a.run}/intervals.json: {100 * (1 - cal.alpha):g} % intervals from {cal.n} validation windows "
-              f"({cal.scale} scale): q mass {_fmt(cal.q_mass)}, q mu {_fmt(cal.q_mu)}; validation coverage "
-              f"m {_fmt(cov.get('coverage_mass'), 2)}, mu {_fmt(cov.get('coverage_mu'), 2)}")
+              f"({cal.scale} scale): q mass {fmt(cal.q_mass)}, q mu {fmt(cal.q_mu)}; validation coverage "
+              f"m {fmt(cov.get('coverage_mass'), 2)}, mu {fmt(cov.get('coverage_mu'), 2)}")
     return 0
 
 
@@ -269,7 +265,7 @@ def _cmd_evaluate(a: argparse.Namespace) -> int:
         return 0
     print(f"{a.out}/report.md, {a.out}/report.json")
     for name, cells in report["models"].items():
-        parts = [f"{d} m {_fmt(c['nrmse_mass'])} mu {_fmt(c['nrmse_mu'])}"
+        parts = [f"{d} m {fmt(c['nrmse_mass'])} mu {fmt(c['nrmse_mu'])}"
                  for d, c in cells.items() if d in ("test", "ood")]
         print(f"  {name}: " + "; ".join(parts))
     return 0
@@ -312,82 +308,11 @@ def _cmd_evaluate_real(a: argparse.Namespace) -> int:
     print(f"{a.out}/report_real.md, {a.out}/report_real.json")
     for name, m in report["models"].items():
         p, c = m["pooled"], m["mu_correlation"]
-        print(f"  {name}: NRMSE m {_fmt(p['nrmse_mass'])} mu {_fmt(p['nrmse_mu'])} (global ranges); "
+        print(f"  {name}: NRMSE m {fmt(p['nrmse_mass'])} mu {fmt(p['nrmse_mu'])} (global ranges); "
               f"mu order {c['pairs_in_order']}/{c['pairs']} pairs")
         for r in m["conditions"]:
-            print(f"    {r['key']}: m {_fmt(r['mass_kg_mean'])} ({_fmt(r['mass_error_pct'], 1)} %), "
-                  f"mu {_fmt(r['mu_mean'])} (err {_fmt(r['mu_error'])})")
-    return 0
-
-
-def _load_velocity_file(path: Path):
-    import numpy as np
-
-    try:
-        if path.suffix == ".npy":
-            v = np.load(path)
-        else:
-            v = np.loadtxt(path, delimiter="," if path.suffix == ".csv" else None, ndmin=1)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"cannot read velocities: {exc}", path=path) from exc
-    if v.ndim == 2 and 1 in v.shape:
-        v = v.ravel()
-    if v.ndim != 1:
-        raise InputError(f"expected one column of velocities, got shape {v.shape}", path=path)
-    return v
-
-
-def _cmd_estimate(a: argparse.Namespace) -> int:
-    from phypush_model import data
-    from phypush_model.estimate import Estimator, estimate_recordings
-
-    path = Path(a.input)
-    if not path.exists():
-        raise InputError("no such file or folder", path=path)
-    est = Estimator.load(a.run, which=a.which)
-    rows: list[dict[str, Any]] = []
-    many = path.is_dir()
-    if data.is_dataset_folder(path):
-        ws = data.load_windows(path, split=a.split, domain=a.domain, window_len=est.window_len)
-        out = est.estimate_batch(ws.batch.velocity_mps.numpy())
-        mass_kg, mu = ws.labels()
-        keys = ("mass_kg", "mass_kg_lo", "mass_kg_hi", "mu", "mu_lo", "mu_hi")
-        for i in range(ws.n):  # output rows only; the estimate itself ran in one batch
-            rows.append({"episode_id": ws.episode_id[i], "domain": ws.domain[i], "split": ws.split[i],
-                         **{k: None if out[k] is None else float(out[k][i]) for k in keys},
-                         "true_mass_kg": float(mass_kg[i]), "true_mu": float(mu[i])})
-    elif path.is_dir() or path.suffix == ".mcap":
-        rows = estimate_recordings(est, path, smoothing_samples=a.smoothing)
-        many = many or len(rows) != 1
-    else:
-        e = est.estimate(_load_velocity_file(path), smoothing_samples=a.smoothing)
-        rows.append({"input": str(path), **e.to_dict()})
-    rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in rows]
-    failed = [r for r in rows if r.get("error")]
-    if rows and len(failed) == len(rows):
-        raise InputError(f"no push could be estimated ({len(failed)} failed; first: {failed[0]['error']})",
-                         path=path)
-    if a.json:
-        print(json.dumps(rows if many else rows[0]))
-    else:
-        for r in rows:
-            key = r.get("episode_id", r.get("input"))
-            if key is None:
-                key = f"{r['recording']} push {r['push_id']}" if many else f"push {r['push_id']}"
-            if r.get("error"):
-                print(f"{key}: skipped: {r['error']}")
-                continue
-            truth = ""
-            if r.get("true_mass_kg") is not None:
-                truth = f"  (true {_fmt(r['true_mass_kg'])} kg, mu {_fmt(r.get('true_mu'))})"
-            ranges = ""
-            if r.get("mass_kg_lo") is not None:
-                ranges = (f" [90 %: {_fmt(r['mass_kg_lo'])}-{_fmt(r['mass_kg_hi'])} kg, "
-                          f"mu {_fmt(r['mu_lo'])}-{_fmt(r['mu_hi'])}]")
-            print(f"{key}: mass {_fmt(r['mass_kg'])} kg, mu {_fmt(r['mu'])}{ranges}{truth}")
-    if failed:
-        print(f"{PROG}: {len(failed)} of {len(rows)} pushes could not be estimated", file=sys.stderr)
-        return 1
+            print(f"    {r['key']}: m {fmt(r['mass_kg_mean'])} ({fmt(r['mass_error_pct'], 1)} %), "
+                  f"mu {fmt(r['mu_mean'])} (err {fmt(r['mu_error'])})")
     return 0
 
 
