@@ -112,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--features", nargs="+", choices=["deficit", "lag", "log_stats", "analytic"],
                    help="input features (default: deficit lag log_stats)")
     g.add_argument("--output", choices=["physical", "log", "bounded"],
-                   help="output parameterisation (default physical: mass and F = mu m g, mu = F / (m g))")
+                   help="output parameterisation (default bounded: mass, and mu through a sigmoid; "
+                        "physical: mass and F = mu m g, mu = F / (m g); log: log m, log mu)")
     g.add_argument("--members", type=positive_int, help="ensemble members (default 5)")
     g.add_argument("--hidden", type=non_negative_int, help="residual MLP width per member, 0 = linear heads (default 32)")
     t.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda")

@@ -90,10 +90,11 @@ class PhysicsConfig:
     the robot knows it). Features (``features``, any subset of ``PHYSICS_FEATURES``):
     ``deficit`` v_ref - v per sample, ``lag`` the position lag integral of it, ``log_stats`` logs of
     dip and lag summaries (their differences are the log-ratios), ``analytic`` the analytic
-    controller model's (m, mu m g). Outputs (``output``): ``physical`` = effective mass and
-    friction force F = mu m g from linear heads, mu = F / (max(m, mass_floor_kg) g); ``log`` = log m
-    and log mu from unbounded linear heads; ``bounded`` = m and logit(mu), mu through a sigmoid as
-    the Transformer does. ``members`` heads are fitted on bootstrap resamples (their spread is the
+    controller model's (m, mu m g). Outputs (``output``): ``bounded`` (the default) = m and logit(mu)
+    from linear heads, mu through a sigmoid as the Transformer does, so mu stays in (0, 1) however far
+    out the window lies; ``physical`` = effective mass and friction force F = mu m g from linear heads,
+    mu = F / (max(m, mass_floor_kg) g), which blows up where m is read low and F high (μ D_OOD .69
+    against .21 on the noise-free full-size data); ``log`` = log m and log mu from unbounded linear heads. ``members`` heads are fitted on bootstrap resamples (their spread is the
     epistemic part of the interval width); ``hidden`` > 0 adds a trained residual MLP per member.
     """
 
@@ -101,7 +102,7 @@ class PhysicsConfig:
     pre_contact: int = 3  # window samples before the contact sample T_min
     commanded_speed_mps: float = 0.08  # the push command (facts: 0.08 m/s along +Y)
     features: tuple[str, ...] = ("deficit", "lag", "log_stats")
-    output: PhysicsOutput = "physical"
+    output: PhysicsOutput = "bounded"
     members: int = 5
     member_design: Literal["range", "bootstrap"] = "range"  # see phypush_model/physics.py
     range_cut: float = 0.25  # "range" members leave out this top or bottom share of m or of mu

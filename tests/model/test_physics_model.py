@@ -80,6 +80,22 @@ def test_linear_physics_heads_extrapolate_where_clipping_cannot(physics_run, syn
     assert nrmse(pred_m[seen], mass_kg[seen], 2.8) < 0.06
 
 
+def test_default_output_keeps_mu_physical_far_out_of_domain(synthetic_dataset):
+    """The default (bounded) decode cannot return a μ outside (0, 1), however deep the dip; the
+    ``physical`` decode, μ = F / (m g), can: that is why bounded became the default."""
+    assert PhysicsConfig().output == "bounded"
+    ws = load_windows(synthetic_dataset, split="train", domain="seen")
+    v = ws.batch.velocity_mps
+    extreme = torch.cat([0.08 - k * (0.08 - v[:20]) for k in (3.0, 6.0, 10.0)])  # dips 3-10x the seen ones
+    mus = {}
+    for output in ("bounded", "physical"):
+        model = PhysicsEstimator(PhysicsConfig(hidden=0, output=output))
+        model.fit(v, ws.batch.mass_kg, ws.batch.mu, seed=0)
+        mus[output] = model.predict(extreme).mu.numpy()
+    assert np.all((mus["bounded"] > 0) & (mus["bounded"] < 1))
+    assert np.isfinite(mus["physical"]).all() and (mus["physical"].max() > 1 or mus["physical"].min() < 0)
+
+
 def test_fit_is_deterministic_and_members_differ(synthetic_dataset):
     ws = load_windows(synthetic_dataset, split="train", domain="seen")
     a, b = PhysicsEstimator(PhysicsConfig(hidden=0)), PhysicsEstimator(PhysicsConfig(hidden=0))
