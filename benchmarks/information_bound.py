@@ -176,7 +176,8 @@ class Setup:
 
 
 def point_variances(setup: Setup, mass: float, mu: float, label_prior: np.ndarray | None = None):
-    """{(window, case): [var m, var μ]} at one (m, μ), averaged over the clock phases; None if a push failed."""
+    """{(window, case): the (m, μ) error covariance (2, 2)} at one (m, μ), averaged over the clock phases;
+    None if a push failed."""
     nuis, prof = setup.nuisances, setup.profile
     prior = np.array([n.std for n in nuis])
     cases = {"noise_only": np.zeros(len(nuis), bool), "noise_and_all_nuisances": np.ones(len(nuis), bool)}
@@ -201,8 +202,8 @@ def point_variances(setup: Setup, mass: float, mu: float, label_prior: np.ndarra
                         priors.append(("+label_prior", label_prior))
                     for tag, lp in priors:
                         c = crb(Jp, sinv, prior, keep, lp)
-                        acc = out.setdefault((f"pre_contact_{pre}_length_{length}", case + tag), np.zeros(2))
-                        acc += np.array([c[0, 0], c[1, 1]]) / PHASES
+                        acc = out.setdefault((f"pre_contact_{pre}_length_{length}", case + tag), np.zeros((2, 2)))
+                        acc += c / PHASES
     return out
 
 
@@ -220,9 +221,9 @@ def cell_bounds(setup: Setup, cell: str, grid: tuple[int, int]) -> tuple[dict, i
             if point is None:
                 failed += 1
                 continue
-            for key, v in point.items():
+            for key, c in point.items():
                 acc = sums.setdefault(key, np.zeros(3))
-                acc += [v[0], v[1], 1.0]
+                acc += [c[0, 0], c[1, 1], 1.0]
     out: dict = {"grid_mass_kg": masses.round(3).tolist(), "grid_mu": mus.round(3).tolist()}
     for (window, case), (vm, vu, n) in sorted(sums.items()):
         out.setdefault(window, {})[case] = {"nrmse_mass": float(np.sqrt(vm / n) / MASS_RANGE_KG),
@@ -231,16 +232,29 @@ def cell_bounds(setup: Setup, cell: str, grid: tuple[int, int]) -> tuple[dict, i
 
 
 def at_point(setup: Setup, mass: float, mu: float) -> dict:
-    """One push's bound at (m, μ) in label units: std of m (kg, and % of m) and of μ."""
-    point = point_variances(setup, mass, mu)
+    """One push's bound at (m, μ) in label units: std of m (kg, and % of m) and of μ. Also what a Bayes
+    estimator trained on the seen domain (a Gaussian of its mean and spread) reads there on average:
+    with C its error covariance and Σ0 the prior's, E[θ̂] = θ − C Σ0⁻¹ (θ − θ0), the pull toward the
+    middle of the training range that weak information forces on any estimator that uses its prior."""
+    (m_lo, m_hi), (u_lo, u_hi) = CELLS["seen"]
+    prior_mean = np.array([(m_lo + m_hi) / 2, (u_lo + u_hi) / 2])
+    prior_std = np.array([m_hi - m_lo, u_hi - u_lo]) / np.sqrt(12.0)
+    point = point_variances(setup, mass, mu, prior_std)
     if point is None:
         return {"mass_kg": mass, "mu": mu, "failed": True}
     out: dict = {"mass_kg": mass, "mu": mu}
-    for (window, case), (vm, vu) in sorted(point.items()):
+    theta = np.array([mass, mu])
+    for (window, case), c in sorted(point.items()):
         if case in ("noise_only", "noise_and_all_nuisances"):
-            out.setdefault(window, {})[case] = {"std_mass_kg": float(np.sqrt(vm)),
-                                                "std_mass_pct": float(100 * np.sqrt(vm) / mass),
-                                                "std_mu": float(np.sqrt(vu))}
+            out.setdefault(window, {})[case] = {"std_mass_kg": float(np.sqrt(c[0, 0])),
+                                                "std_mass_pct": float(100 * np.sqrt(c[0, 0]) / mass),
+                                                "std_mu": float(np.sqrt(c[1, 1]))}
+        elif case == "noise_and_all_nuisances+label_prior":
+            expected = theta - c @ ((theta - prior_mean) / prior_std ** 2)
+            out.setdefault(window, {})["bayes_with_seen_prior"] = {
+                "expected_mass_kg": float(expected[0]), "mass_bias_pct": float(100 * (expected[0] - mass) / mass),
+                "expected_mu": float(expected[1]), "mu_bias": float(expected[1] - mu),
+                "std_mass_kg": float(np.sqrt(c[0, 0])), "std_mu": float(np.sqrt(c[1, 1]))}
     return out
 
 

@@ -47,6 +47,25 @@ def test_crb_is_the_variance_of_the_best_unbiased_estimator():
     assert np.all(np.diag(known) <= np.diag(bound) + 1e-18) and np.all(np.diag(prior) < np.diag(bound))
 
 
+def test_expected_bayes_estimate_is_the_linear_gaussian_posterior_mean():
+    # at_point's pull toward the prior, θ − C Σ0⁻¹ (θ − θ0), against the posterior mean of a linear
+    # trace averaged over noise draws
+    rng = np.random.default_rng(2)
+    T = 30
+    J = np.stack([np.exp(-np.arange(T) / 6.0), 0.3 * np.linspace(0, 1, T)], axis=1)
+    sigma = ib.ar2_covariance(0.05, 0.3, 0.2, T)
+    sinv = np.linalg.inv(sigma)
+    theta0, prior_std, theta = np.array([1.0, 0.3]), np.array([0.5, 0.1]), np.array([0.4, 0.45])
+    c = ib.crb(np.concatenate([J, np.zeros((T, 1))], axis=1), sinv, np.array([1.0]), np.array([False]), prior_std)
+    expected = theta - c @ ((theta - theta0) / prior_std ** 2)
+    s0 = np.diag(prior_std ** 2)
+    gain = s0 @ J.T @ np.linalg.inv(J @ s0 @ J.T + sigma)
+    y = theta @ J.T + NoiseModel(0.05, 0.3, 0.2).sample(rng, 6000, T)
+    posterior_means = theta0 + (y - J @ theta0) @ gain.T
+    assert np.allclose(posterior_means.mean(axis=0), expected, atol=0.01)
+    assert np.abs(expected - theta).max() > 0.05  # the pull is real at this noise, not a rounding
+
+
 def test_mass_sensitivity_is_physical_and_contact_aligned():
     profile = default_profile()
     step_m = 0.08 * float(profile.get("speed_scale")) * 0.01
