@@ -113,7 +113,8 @@ def _params(profile, nuis: list[Nuisance], values: dict[str, float], mass: float
     return PushParams(push_id=pid, mass_kg=mass, mu=mu, cube_offset_m=offset, randomized=draw)
 
 
-def jacobians(profile, nuis, mass, mu, pre_contact_max: int, length_max: int, nthread: int):
+def jacobians(profile, nuis, mass, mu, pre_contact_max: int, length_max: int, nthread: int,
+              speed_mps: float = 0.08):
     """J (T, 2 + k) of the raw velocity over [contact − pre_contact_max, contact − 3 + length_max)."""
     h_m, h_mu = 0.02 * mass, 0.02
     columns = [("mass", h_m), ("mu", h_mu)] + [(n.name, STEP_STD * n.std) for n in nuis]
@@ -129,9 +130,10 @@ def jacobians(profile, nuis, mass, mu, pre_contact_max: int, length_max: int, nt
             else:
                 vals[name] = next(n.base for n in nuis if n.name == name) + sign * h
             params.append(_params(profile, nuis, vals, m, u, len(params)))
-    duration_s = None if length_max <= DEFAULT_WINDOW_LENGTH else 0.55 + length_max * SAMPLE_PERIOD_S
-    config = PushConfig(profile=profile, mass_range_kg=(0.1, 3.2), mu_range=(0.1, 0.8), phase_jitter=False,
-                        duration_s=duration_s)
+    duration_s = None if length_max <= DEFAULT_WINDOW_LENGTH else \
+        APPROACH_M / speed_mps + 0.2 + length_max * SAMPLE_PERIOD_S
+    config = PushConfig(profile=profile, speed_mps=speed_mps, mass_range_kg=(0.1, 3.2), mu_range=(0.1, 0.8),
+                        phase_jitter=False, duration_s=duration_s)
     pushes = simulate_pushes(config, params, nthread=nthread)
     if not all(p.ok for p in pushes):
         return None
@@ -173,6 +175,7 @@ class Setup:
     pre_contact: list
     lengths: list
     threads: int
+    speed_mps: float = 0.08
 
 
 def point_variances(setup: Setup, mass: float, mu: float, label_prior: np.ndarray | None = None):
@@ -188,7 +191,7 @@ def point_variances(setup: Setup, mass: float, mu: float, label_prior: np.ndarra
     for ph in range(PHASES):
         shifted = [Nuisance(n.name, n.group, step_m * (ph + 0.5) / PHASES, n.std) if n.name == "phase"
                    else n for n in nuis]
-        J = jacobians(prof, shifted, float(mass), float(mu), pre_max, len_max, setup.threads)
+        J = jacobians(prof, shifted, float(mass), float(mu), pre_max, len_max, setup.threads, setup.speed_mps)
         if J is None:
             return None
         for pre in setup.pre_contact:
@@ -289,6 +292,8 @@ def main(argv=None) -> int:
                    help="window lengths in samples from 3 before contact (60 = the model window)")
     p.add_argument("--at", type=float, nargs=2, action="append", default=[], metavar=("MASS_KG", "MU"),
                    help="also report one push's bound at this (m, μ), in kg and μ (repeatable)")
+    p.add_argument("--speed", type=float, default=0.08,
+                   help="push speed in m/s (0.08 = the dataset's); the sensor noise is kept as fitted at 0.08")
     p.add_argument("--randomize", default="default")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--json-out")
@@ -299,14 +304,15 @@ def main(argv=None) -> int:
     noise_scale = rz.get("noise_sigma_mps")
     s_lo, s_hi = (noise_scale.lo[0], noise_scale.hi[0]) if noise_scale is not None else (1.0, 1.0)
     e_s2 = (s_hi ** 3 - s_lo ** 3) / (3 * (s_hi - s_lo)) if s_hi > s_lo else s_lo ** 2
-    step_m = 0.08 * float(profile.get("speed_scale")) * SAMPLE_PERIOD_S
+    step_m = args.speed * float(profile.get("speed_scale")) * SAMPLE_PERIOD_S
     nuis = nuisances(rz, profile, 0.15, step_m)
     setup = Setup(profile, nuis, sorted({n.group for n in nuis}),
                   float(profile.get("noise_sigma_mps")) * float(np.sqrt(e_s2)), args.pre_contact, args.length,
-                  args.threads)
+                  args.threads, args.speed)
     out = {"benchmark": "information_bound", "cores": os.cpu_count(), "python": platform.python_version(),
            "numpy": np.__version__, "mujoco": _mujoco_version(), "randomization": rz.name,
            "noise_sigma_mm_s": 1e3 * float(profile.get("noise_sigma_mps")), "noise_scale_E_s2": e_s2,
+           "speed_mps": args.speed,
            "phases": PHASES, "n_nuisances": len(nuis), "normalisation": [MASS_RANGE_KG, MU_RANGE], "cells": {}}
     for cell in args.cells:
         bounds, failed = cell_bounds(setup, cell, tuple(args.grid))

@@ -94,3 +94,9 @@ def test_script_reports_bounds_that_order_as_they_must():
     for key in ("nrmse_mass", "nrmse_mu"):
         assert 0 < b["noise_only"][key] <= b["noise_and_all_nuisances"][key]
         assert b["noise_and_all_nuisances+label_prior"][key] < b["noise_and_all_nuisances"][key]
+    # a faster push hands the cube more momentum against the same noise: a tighter bound
+    fast = subprocess.run([sys.executable, str(REPO / "benchmarks" / "information_bound.py"), "--grid", "1", "1",
+                           "--threads", "1", "--speed", "0.16"], capture_output=True, text=True, timeout=300)
+    assert fast.returncode == 0, fast.stderr
+    f = json.loads(fast.stdout)["cells"]["seen"]["pre_contact_3_length_60"]["noise_only"]
+    assert f["nrmse_mass"] < 0.7 * b["noise_only"]["nrmse_mass"] and f["nrmse_mu"] < 0.7 * b["noise_only"]["nrmse_mu"]
