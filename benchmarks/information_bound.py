@@ -28,6 +28,7 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import toeplitz
 
 from phypush_data.robot.profile import default_profile
 from phypush_data.robot.randomization import Draw, load_randomization
@@ -71,14 +72,14 @@ def nuisances(randomization, profile, edge_m: float, step_m: float) -> list[Nuis
 
 
 def ar2_covariance(sigma: float, phi1: float, phi2: float, n: int) -> np.ndarray:
+    """(n, n) covariance of a stationary AR(2) process of marginal std ``sigma`` (Yule–Walker recursion)."""
     rho = np.empty(n)
     rho[0] = 1.0
     if n > 1:
         rho[1] = phi1 / (1 - phi2)
     for k in range(2, n):
         rho[k] = phi1 * rho[k - 1] + phi2 * rho[k - 2]
-    idx = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
-    return sigma ** 2 * rho[idx]
+    return sigma ** 2 * toeplitz(rho)
 
 
 # The window is cut at the contact, so what only moves the contact in time is not a nuisance beyond

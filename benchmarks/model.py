@@ -31,6 +31,7 @@ from pathlib import Path
 # Before torch loads OpenMP: spinning waits collapse 2-thread throughput on a busy shared CPU.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -150,8 +151,6 @@ def bench_physics(n_pushes: int, epochs: int, iters: int, tmp: Path, transformer
     """Train a physics run on synthetic pushes, then time one push's estimate with its interval."""
     from phypush_data.convert import convert, synthetic
     from phypush_model.train import train
-
-    import numpy as np
 
     threads = torch.get_num_threads()
     synthetic.write_recording(tmp / "recordings" / "pushes.mcap", range(n_pushes), seed=5)

@@ -26,6 +26,7 @@ import torch
 from phypush_data.errors import InputError
 from phypush_model import architectures
 from phypush_model.config import RunConfig
+from phypush_model.data import exclusive_new_file
 
 FORMAT = "phypush-model/1"
 WEIGHT_FILES = ("best.pt", "final.pt")
@@ -35,16 +36,9 @@ WEIGHTS_FILE = "model.safetensors"
 
 
 def temp_path(folder: Path, suffix: str) -> Path:
-    """A new, empty, uniquely named file in ``folder`` with a plain ``open()``'s mode (0o666 less the
-    umask): ``tempfile.mkstemp`` makes it 0o600, and runs and reports are shared within a lab."""
-    while True:
-        path = Path(folder) / f".tmp-{secrets.token_hex(6)}{suffix}"
-        try:
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        os.close(fd)
-        return path
+    """A new, empty, uniquely named file in ``folder`` ending in ``suffix`` (matplotlib reads the
+    format from it), created as ``phypush_data``'s temp files are."""
+    return exclusive_new_file(lambda: Path(folder) / f".tmp-{secrets.token_hex(6)}{suffix}")
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:

@@ -94,7 +94,8 @@ class PhysicsConfig:
     from linear heads, mu through a sigmoid as the Transformer does, so mu stays in (0, 1) however far
     out the window lies; ``physical`` = effective mass and friction force F = mu m g from linear heads,
     mu = F / (max(m, mass_floor_kg) g), which blows up where m is read low and F high (μ D_OOD .69
-    against .21 on the noise-free full-size data); ``log`` = log m and log mu from unbounded linear heads. ``members`` heads are fitted on bootstrap resamples (their spread is the
+    against .21 on the noise-free full-size data); ``log`` = log m and log mu from unbounded linear
+    heads. ``members`` heads are fitted on resamples chosen by ``member_design`` (their spread is the
     epistemic part of the interval width); ``hidden`` > 0 adds a trained residual MLP per member.
     """
 

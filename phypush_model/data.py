@@ -18,6 +18,7 @@ import numpy as np
 import polars as pl
 import torch
 
+from phypush_data.engine.storage import exclusive_new_file  # noqa: F401  (checkpoint.py's temp files)
 from phypush_data.errors import DatasetError, InputError
 from phypush_data.window import SMOOTHING_SAMPLES, model_window
 from phypush_model.batch import SIGNAL_COLUMNS, WindowBatch

@@ -262,17 +262,23 @@ class OutputFolder:
             yield local
 
 
-def new_local_temp(path: Path) -> Path:
-    """A new, empty, uniquely named file beside ``path`` (O_EXCL: no other writer has the name;
-    mode 0o666 less the umask, as a plain ``open()`` gives)."""
+def exclusive_new_file(make_path: Callable[[], Path]) -> Path:
+    """Create a new, empty file at the first name ``make_path()`` gives that nobody else has (O_EXCL),
+    with a plain ``open()``'s mode (0o666 less the umask; ``tempfile.mkstemp`` would give 0o600, and
+    recordings, datasets and runs are shared within a lab)."""
     while True:
-        tmp = path.with_name(_temp_name(path.name))
+        path = make_path()
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except FileExistsError:
             continue
         os.close(fd)
-        return tmp
+        return path
+
+
+def new_local_temp(path: Path) -> Path:
+    """A new, empty, uniquely named temp file beside ``path`` (see ``exclusive_new_file``)."""
+    return exclusive_new_file(lambda: path.with_name(_temp_name(path.name)))
 
 
 def _brief(exc: BaseException) -> str:
