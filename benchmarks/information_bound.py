@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import toeplitz
 
+from phypush_data.errors import PhyPushError
 from phypush_data.robot.profile import default_profile
 from phypush_data.robot.randomization import Draw, load_randomization
 from phypush_data.sim.push import SAMPLE_PERIOD_S, PushConfig, PushParams, simulate_pushes
@@ -299,7 +300,18 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--json-out")
     args = p.parse_args(argv)
+    if min(args.grid) < 1 or not 0 < args.speed <= 0.5:
+        p.error(f"--grid needs at least 1 x 1 and --speed must be in (0, 0.5] m/s (got {args.grid}, {args.speed})")
+    if min(args.pre_contact) < 3 or min(args.length) < DEFAULT_WINDOW_LENGTH:
+        p.error(f"--pre-contact must be >= 3 and --length >= {DEFAULT_WINDOW_LENGTH} samples (the model window)")
+    try:
+        return _run(args)
+    except PhyPushError as exc:  # a bad randomization file, a profile the simulator refuses: one line
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
 
+
+def _run(args) -> int:
     profile = default_profile()
     rz = load_randomization(args.randomize)
     noise_scale = rz.get("noise_sigma_mps")

@@ -100,3 +100,13 @@ def test_script_reports_bounds_that_order_as_they_must():
     assert fast.returncode == 0, fast.stderr
     f = json.loads(fast.stdout)["cells"]["seen"]["pre_contact_3_length_60"]["noise_only"]
     assert f["nrmse_mass"] < 0.7 * b["noise_only"]["nrmse_mass"] and f["nrmse_mu"] < 0.7 * b["noise_only"]["nrmse_mu"]
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "r.toml"
+    bad.write_text("format = 'phypush-randomization/1'\nname = 'x'\n[parameters.speed_scale]\nrange = [1.1, 0.9]\n")
+    for extra in (["--randomize", str(bad)], ["--randomize", str(tmp_path / "missing.toml")], ["--speed", "0"]):
+        result = subprocess.run([sys.executable, str(REPO / "benchmarks" / "information_bound.py"), "--grid", "1", "1",
+                                 *extra], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+        assert result.stderr.strip().splitlines()[-1].startswith("information_bound.py: error: ")
