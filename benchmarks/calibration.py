@@ -56,7 +56,7 @@ def run(real_dir: Path, profile_path: Path | None, options: CalibrationOptions) 
     d = report_dict(result, traces=False)
     out = {"benchmark": "calibration", "profile": profile.name, "profile_content_id": profile.content_id(),
            "start": d["start"], "bounds_start": _bounds(d["start"]["conditions"]),
-           "noise_model": d["noise_model"], "conditions": d["conditions"], "warnings": d["warnings"],
+           "noise_model": d["noise_model"], "approach_ripple": d["approach_ripple"], "conditions": d["conditions"], "warnings": d["warnings"],
            "options": d["options"]}
     if "fit" in d:
         out["fit"] = d["fit"]

@@ -24,8 +24,10 @@ DESCRIPTION = (
     "10 ms clock), and real and simulated pushes go through the same window rule and the same 3-sample "
     "smoothing. Per condition it reports the mean-trace RMSE over the model window, the simulated trace's "
     "change for μ ± 0.1 and mass + 20 %, the noise-corrected gap √(RMSE² − σ²/n) over the smaller μ change "
-    "(ratio), and the shape figures (pre-contact speed, dip depth and time, plateau, recovery, overshoot); "
-    "it fits an AR(2) noise model to the real steady motion. --fit searches the --params of the profile for "
+    "(ratio), and the shape figures (pre-contact speed, dip depth and time, plateau, recovery, overshoot), "
+    "and the RMSE before contact (lead), where the arm moves alone. It fits an AR(2) noise model to the real "
+    "steady motion, and splits that motion of whole pushes into the ripple every push shares (the arm along its "
+    "path: it does not average out of a real mean) and each push's own noise. --fit searches the --params of the profile for "
     "the smallest summed squared RMSE (bounded by the parameters' ranges, deterministic) and scores each "
     "condition fitted on the others (leave-one-out). --out writes the profile (fitted values, the noise model "
     "and a [fitted_on] record). Bad input (a folder without labels, an unreadable profile) is one line, exit 2.")
@@ -94,12 +96,13 @@ def _print_text(result, d: dict, written: dict) -> None:
     def table(title: str, reports: list[dict]) -> None:
         print(title)
         print(f"  {'condition':34s} {'n':>3s} {'RMSE':>6s} {'gap':>6s} {'Δμ-':>6s} {'Δμ+':>6s} {'Δm':>6s} "
-              f"{'ratio':>6s}   (mm/s)")
+              f"{'ratio':>6s} {'lead':>6s}   (mm/s; lead: RMSE before contact)")
         for r in reports:
             s = r["sensitivity_mm_s"]
             print(f"  {r['condition'][:34]:34s} {r['n_real']:3d} {r['rmse_mm_s']:6.2f} {r['corrected_gap_mm_s']:6.2f} "
                   f"{s.get('mu_minus', float('nan')):6.2f} {s.get('mu_plus', float('nan')):6.2f} "
-                  f"{s.get('mass_plus', float('nan')):6.2f} {r['ratio_gap_over_mu_sensitivity'] or float('nan'):6.2f}")
+                  f"{s.get('mass_plus', float('nan')):6.2f} {r['ratio_gap_over_mu_sensitivity'] or float('nan'):6.2f} "
+                  f"{r.get('lead_rmse_mm_s', float('nan')):6.2f}")
 
     def shape(reports: list[dict]) -> None:
         print("  shape, real / sim (mm/s, ms): pre-contact speed, dip, dip time, plateau, overshoot")
@@ -115,6 +118,11 @@ def _print_text(result, d: dict, written: dict) -> None:
     if noise:
         print(f"noise model: σ {noise['sigma_mm_s']:.2f} mm/s, φ1 {noise['phi1']:.3f}, φ2 {noise['phi2']:.3f} "
               f"(lag-1 {noise['lag1']:.2f}, lag-2 {noise['lag2']:.2f}; {noise['samples']} samples)")
+    ripple = d.get("approach_ripple")
+    if ripple:
+        print(f"approach ripple, the same in every push: {ripple['common_rms_mm_s']:.2f} mm/s RMS (split-half r "
+              f"{ripple['split_half_correlation']:.2f}); each push about it: σ {ripple['residual_sigma_mm_s']:.2f} mm/s, "
+              f"lag-1 {ripple['residual_lag1']:.2f} ({ripple['pushes']} whole pushes)")
     if "fit" in d:
         f = d["fit"]
         print(f"fit ({f['method']}, {f['evaluations']} evaluations): cost {f['start_cost_mm2']:.2f} → "

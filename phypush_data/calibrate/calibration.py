@@ -20,7 +20,7 @@ import numpy as np
 
 from phypush_data.calibrate import fit as fitting
 from phypush_data.calibrate.conditions import Condition, RealPush, load_conditions
-from phypush_data.calibrate.noise import NoiseModel, fit_noise
+from phypush_data.calibrate.noise import ApproachRipple, NoiseModel, approach_ripple, fit_noise
 from phypush_data.calibrate.report import ConditionReport, compare_condition, variant_labels
 from phypush_data.calibrate.simulation import SimRequest, check_geometry, simulate_traces
 from phypush_data.calibrate.traces import TraceRule, cut_trace
@@ -99,6 +99,7 @@ class CalibrationResult:
     held_out: list[HeldOut] | None = None
     warnings: list[str] = field(default_factory=list)
     options: CalibrationOptions = field(default_factory=CalibrationOptions)
+    ripple: ApproachRipple | None = None  # the approach's common ripple (noise.approach_ripple)
 
     def summary(self, reports: Sequence[ConditionReport]) -> dict:
         return {"mean_rmse_mm_s": float(np.mean([1e3 * r.rmse_mps for r in reports])),
@@ -110,6 +111,7 @@ class CalibrationResult:
             "conditions": [{"name": p.condition.name, **p.condition.labels(), "source": p.condition.source,
                             "pushes": len(p.traces_mps), "window_starts": list(p.starts)} for p in self.conditions],
             "noise_model": self.noise.to_dict() if self.noise else None,
+            "approach_ripple": self.ripple.to_dict() if self.ripple else None,
             "start": {"summary": self.summary(self.start),
                       "conditions": [r.to_dict(traces=traces) for r in self.start]},
             "options": self.options.to_dict(), "warnings": self.warnings, "version": __version__,
@@ -269,7 +271,9 @@ def calibrate(paths, profile, options: CalibrationOptions = CalibrationOptions()
                                     float(profile.get("noise_ar2")))
     start = score(profile, prepared, options, sim_noise)
     advance(1)
-    result = CalibrationResult(prepared, noise, start, profile, profile, warnings=warnings, options=options)
+    ripple = approach_ripple((q, s) for p in prepared for q, s in zip(p.pushes, p.starts))
+    result = CalibrationResult(prepared, noise, start, profile, profile, warnings=warnings, options=options,
+                               ripple=ripple)
     if options.fit:
         folds = list(range(len(prepared))) if options.leave_one_out and len(prepared) > 1 else []
         jobs = [FitJob(profile, tuple(prepared), options, sim_noise, held_out) for held_out in [None, *folds]]

@@ -5,6 +5,11 @@ simulator does not make. The model is fitted by Yule–Walker on the steady part
 push before contact (past the start-up, up to shortly before the window), each segment detrended
 by a straight line so a slow drift does not pass for noise. Pushes logged only as a cut-out
 context have too short a steady part and are used only when no whole push exists.
+
+Part of what such a fit calls noise is not noise: ``approach_ripple`` splits the steady approach
+of whole pushes, aligned at their start, into the part every push shares (a ripple of the arm
+along its path, the same in every push from the same start pose; a simulator without it cannot
+match a real mean trace better than it) and what is left of each push.
 """
 from __future__ import annotations
 
@@ -100,3 +105,49 @@ def fit_noise(pushes_and_starts) -> NoiseModel | None:
         except InputError:
             continue
     return None
+
+
+MIN_RIPPLE_PUSHES = 4  # fewer whole pushes than this: no split into common ripple and residual
+
+
+@dataclass(frozen=True)
+class ApproachRipple:
+    """The steady approach of whole pushes, aligned at their start: common part and residual."""
+
+    common_rms_mps: float  # RMS of the mean over pushes, its own noise (σ²/n) taken out
+    residual_sigma_mps: float  # std of each push about that mean (unbiased)
+    residual_lag1: float  # lag-1 autocorrelation of the residual
+    split_half_correlation: float  # mean of the even pushes against the mean of the odd ones
+    n_pushes: int
+    n_samples: int  # per push
+
+    def to_dict(self) -> dict:
+        return {"common_rms_mm_s": 1e3 * self.common_rms_mps, "residual_sigma_mm_s": 1e3 * self.residual_sigma_mps,
+                "residual_lag1": self.residual_lag1, "split_half_correlation": self.split_half_correlation,
+                "pushes": self.n_pushes, "samples_per_push": self.n_samples}
+
+
+def approach_ripple(pushes_and_starts) -> ApproachRipple | None:
+    """Split the steady approach (``STARTUP_SAMPLES`` up to ``GUARD_SAMPLES`` before the earliest
+    window) of the whole pushes among ``(RealPush, window start)`` pairs; None for fewer than
+    ``MIN_RIPPLE_PUSHES`` whole pushes or under ``MIN_SAMPLES`` common samples. Each push is
+    detrended by its own straight line, as for the noise fit."""
+    pairs = [(p, s) for p, s in pushes_and_starts if p.whole_push]
+    if len(pairs) < MIN_RIPPLE_PUSHES:
+        return None
+    stop = min(s for _, s in pairs) - GUARD_SAMPLES
+    if stop - STARTUP_SAMPLES < MIN_SAMPLES:
+        return None
+    x = np.array([p.velocity_mps[STARTUP_SAMPLES:stop] for p, _ in pairs], dtype=np.float64)
+    if not np.isfinite(x).all():
+        return None
+    t = np.arange(x.shape[1])
+    x = x - np.array([np.polyval(np.polyfit(t, row, 1), t) for row in x])
+    n = len(x)
+    common = x.mean(axis=0)
+    residual = (x - common) * np.sqrt(n / (n - 1))
+    sigma = float(residual.std())
+    common_rms = float(np.sqrt(max(0.0, np.mean(common ** 2) - sigma ** 2 / n)))
+    lag1 = float(np.corrcoef(residual[:, 1:].ravel(), residual[:, :-1].ravel())[0, 1])
+    halves = float(np.corrcoef(x[0::2].mean(axis=0), x[1::2].mean(axis=0))[0, 1])
+    return ApproachRipple(common_rms, sigma, lag1, halves, n, x.shape[1])

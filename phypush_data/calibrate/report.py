@@ -113,6 +113,8 @@ class ConditionReport:
     traces_mps: dict[str, list[float]]  # real_mean, real_std, sim and the variants, cut-trace frame
     window_rule_matches_reference: int | None = None  # pushes whose source window equals ours
     n_reference: int = 0
+    # real − sim RMS over the lead, before contact: the arm alone in steady motion, no object
+    lead_rmse_mps: float = float("nan")
 
     @property
     def noise_floor_mps(self) -> float:
@@ -125,7 +127,8 @@ class ConditionReport:
              "sensitivity_mm_s": {k: 1e3 * v for k, v in self.sensitivity_mps.items()},
              "ratio_gap_over_mu_sensitivity": self.ratio,
              "features_real": self.real.to_dict(), "features_sim": self.sim.to_dict(),
-             "window_rule_matches_reference": self.window_rule_matches_reference, "n_reference": self.n_reference}
+             "window_rule_matches_reference": self.window_rule_matches_reference, "n_reference": self.n_reference,
+             "lead_rmse_mm_s": 1e3 * self.lead_rmse_mps}
         if traces:
             d["traces_mm_s"] = {k: [round(1e3 * x, 4) for x in v] for k, v in self.traces_mps.items()}
         return d
@@ -152,4 +155,5 @@ def compare_condition(name: str, mass_kg: float, mu: float, real_traces: np.ndar
               **{("sim" if k == "nominal" else f"sim_{k}"): v.tolist() for k, v in sims.items()}}
     matches, n_ref = references if references is not None else (None, 0)
     return ConditionReport(name, mass_kg, mu, n, len(sim_traces["nominal"]), rmse, sigma, gap, sens, ratio,
-                           trace_features(real_mean, rule), trace_features(sim, rule), traces, matches, n_ref)
+                           trace_features(real_mean, rule), trace_features(sim, rule), traces, matches, n_ref,
+                           rms_mps(real_mean[:w.start], sim[:w.start]) if w.start else float("nan"))

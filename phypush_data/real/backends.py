@@ -292,7 +292,7 @@ class SimRobot:
         if self._batch is None:
             raise RecordingError("step() before prepare_push()")
         scene = self._scene
-        q, qd = self._qpos[0, scene.robot_qpos].copy(), self._qvel[0, scene.robot_dof].copy()
+        q, qd = scene.joint_positions(self._qpos)[0], scene.joint_velocities(self._qvel)[0]
         if self._last is not None and self._tick % self.config.state_refresh_every:
             q, qd = self._last  # the emulated fault: this tick sees the previous state again
         self._last = (q, qd)

@@ -3,6 +3,10 @@
 The registry is the single list of what a ``phypush-robot-profile/1`` file contains; profile.py
 reads, validates and writes files against it. The values themselves live only in the profiles
 (``profiles/franka_panda.toml`` ships the default).
+
+A parameter added after the format's first release has a ``neutral`` value, the one that changes
+nothing (a rigid joint: stiffness 0). A file without it reads as neutral, and a profile at it
+writes without it, so files and content ids written before the parameter existed stay valid.
 """
 from __future__ import annotations
 
@@ -36,10 +40,14 @@ class ParameterSpec:
     # and cube pose), "loop" (the 100 Hz command / measurement loop in sim/push.py), "noise" (stored
     # only: plain simulation is noise-free, randomization applies it).
     group: str = "arm"
+    # The value a profile written before this parameter existed has: one that changes nothing (a
+    # parameter at it is left out of ``to_dict``, so older profiles keep their content id). None:
+    # every profile must give it.
+    neutral: float | None = None
 
 
-def _spec(name, unit, size, lo, hi, group, doc) -> tuple[str, ParameterSpec]:
-    return name, ParameterSpec(name, unit, size, float(lo), float(hi), doc, group)
+def _spec(name, unit, size, lo, hi, group, doc, neutral=None) -> tuple[str, ParameterSpec]:
+    return name, ParameterSpec(name, unit, size, float(lo), float(hi), doc, group, neutral)
 
 
 # The registry. Its order is the order of a written file and of ``RobotProfile.values``.
@@ -50,6 +58,14 @@ PARAMETERS: dict[str, ParameterSpec] = dict([
           "viscous joint damping, on top of the impedance's kd (MJCF joint damping)"),
     _spec("joint_frictionloss_nm", "N*m", 7, 0.0, 20.0, "arm",
           "dry (Coulomb) joint friction torque (MJCF frictionloss); each non-zero entry adds a constraint row"),
+    # Series elasticity of each joint's gear (harmonic drive): a second hinge on the joint's axis, with
+    # the rotor (joint_armature_kgm2), the friction and the impedance on the motor side (MuJoCo's
+    # actuator reads its own hinge) and the link behind the spring; the robot measures the link
+    # side. 0: a rigid joint (no extra hinge). Fitted to the real pushes it goes stiff (README).
+    _spec("joint_stiffness_nm_per_rad", "N*m/rad", 7, 0.0, 1e6, "arm",
+          "gear stiffness between rotor and link (0: rigid); the link angle is measured", neutral=0.0),
+    _spec("joint_elastic_damping_nms_per_rad", "N*m*s/rad", 7, 0.0, 100.0, "arm",
+          "viscous damping across that gear spring (ignored where the joint is rigid)", neutral=0.0),
     _spec("impedance_kp_nm_per_rad", "N*m/rad", 7, 1.0, 5000.0, "arm",
           "joint impedance stiffness: tau = kp (q_d - q) - kd q_dot (panda-py default 600 600 600 600 250 150 50)"),
     _spec("impedance_kd_nms_per_rad", "N*m*s/rad", 7, 0.0, 500.0, "arm",

@@ -96,6 +96,9 @@ class RobotProfile:
         unknown = [k for k in given if k not in PARAMETERS]
         if unknown:
             raise ProfileError(f"parameters.{unknown[0]}: unknown parameter (known: {', '.join(PARAMETERS)})")
+        for k, spec in PARAMETERS.items():
+            if k not in given and spec.neutral is not None:
+                given[k] = spec.neutral if spec.size == 1 else (spec.neutral,) * spec.size
         missing = [k for k in PARAMETERS if k not in given]
         if missing:
             raise ProfileError(f"parameters.{missing[0]}: missing (a {PROFILE_FORMAT} profile gives every parameter)")
@@ -169,7 +172,7 @@ class RobotProfile:
         if self.description:
             d["description"] = self.description
         d["parameters"] = {k: {"value": list(v) if isinstance(v, tuple) else v, "unit": PARAMETERS[k].unit}
-                           for k, v in self.values}
+                           for k, v in self.values if not _at_neutral(k, v)}
         if self.fitted_on is not None:
             d["fitted_on"] = json.loads(json.dumps(self.fitted_on))  # a deep copy
         return d
@@ -199,6 +202,11 @@ class RobotProfile:
         included): the same document gives the same id on every machine."""
         canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), ensure_ascii=True)
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def _at_neutral(name: str, value) -> bool:
+    neutral = PARAMETERS[name].neutral
+    return neutral is not None and all(v == neutral for v in (value if isinstance(value, tuple) else (value,)))
 
 
 def _from_mapping(doc: Mapping, path: str | Path | None) -> RobotProfile:
@@ -231,7 +239,7 @@ def _from_mapping(doc: Mapping, path: str | Path | None) -> RobotProfile:
             values[name] = normalise_value(spec, entry["value"])
         except BadValue as exc:
             raise fail(f"{key}.value", str(exc)) from None
-    missing = [k for k in PARAMETERS if k not in values]
+    missing = [k for k in PARAMETERS if k not in values and PARAMETERS[k].neutral is None]
     if missing:
         raise fail(f"parameters.{missing[0]}", f"missing (a {PROFILE_FORMAT} profile gives every parameter)")
     try:

@@ -64,6 +64,8 @@ OBJECT_QUANTITIES: dict[str, ParameterSpec] = {
 NOT_RANDOMIZABLE = {
     "cube_center_x_m": "it moves the cube and the push start, which needs a recompiled model and a new start pose",
     "cube_center_y_m": "it moves the cube and the push start, which needs a recompiled model and a new start pose",
+    "joint_stiffness_nm_per_rad": "an elastic joint is an extra hinge of the compiled model",
+    "joint_elastic_damping_nms_per_rad": "it belongs to an elastic joint's extra hinge of the compiled model",
 }
 _NOISE_MODEL = ("noise_sigma_mps", "noise_ar1", "noise_ar2")
 _TOP_KEYS = ("format", "name", "description", "sensor_noise", "parameters", "object")

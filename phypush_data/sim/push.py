@@ -291,7 +291,7 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
     if alpha is not None:
         record += ("qvel",)
         out["qvel"] = np.empty((n, substeps, model.nv))
-        qd_reported = qvel[:, scene.robot_dof].copy()  # steady start: the filter is settled
+        qd_reported = scene.joint_velocities(qvel)  # steady start: the filter is settled
     J = scene.n_robot_joints
     r = _Rollout(
         q=np.empty((n, n_samples, J)), qd=np.empty((n, n_samples, J)), ee_p=np.empty((n, n_samples, 3)),
@@ -306,8 +306,8 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
     offset_cmd = v_actual != v_nominal or bd is not None
     pusher, table = scene.pusher_on_cube, scene.table_on_cube
     for k in range(n_samples + 1):
-        q = qpos[:, scene.robot_qpos].copy()
-        qd = qvel[:, scene.robot_dof].copy() if alpha is None else qd_reported.copy()
+        q = scene.joint_positions(qpos)
+        qd = scene.joint_velocities(qvel) if alpha is None else qd_reported.copy()
         r.cube_qpos[:, k], r.cube_qvel[:, k] = qpos[:, cq:cq + nq_cube], qvel[:, cd:cd + nv_cube]
         p, rot, jac, twist = _measure_ee(scene, q, qd)
         if jac is not None:
@@ -346,12 +346,12 @@ def _run(scene: Scene, config: PushConfig, params: Sequence[PushParams], nthread
             r.unstable[exc.ids] = True
         r.unstable |= batch.warning[:, :, 1].sum(axis=1) > warnings_before
         if alpha is not None and bd is None:
-            for step_qvel in np.moveaxis(out["qvel"][:, :, scene.robot_dof], 1, 0):
+            for step_qvel in np.moveaxis(scene.joint_velocities(out["qvel"]), 1, 0):
                 qd_reported += alpha * (step_qvel - qd_reported)
         elif alpha is not None:  # per simulation; unfiltered ones report the true speed
             filtered = np.isfinite(alpha)[:, None]
             gain = np.where(filtered, alpha[:, None], 0.0)
-            for step_qvel in np.moveaxis(out["qvel"][:, :, scene.robot_dof], 1, 0):
+            for step_qvel in np.moveaxis(scene.joint_velocities(out["qvel"]), 1, 0):
                 qd_reported = np.where(filtered, qd_reported + gain * (step_qvel - qd_reported), step_qvel)
         sensors = out["sensordata"]
         r.touched[:, k] = (sensors[:, :, pusher.found] > 0).any(axis=1)

@@ -4,7 +4,10 @@ parameters.
 The geometry, inertias and limits live in ``assets/*.xml``; the robot's fitted physics lives in a
 robot profile (``phypush_data.robot``). A scene is the MJCF edited with ``mujoco.MjSpec`` from the
 profile, then compiled: joint armature, damping and frictionloss and the impedance gains kp/kv
-(Panda only: the slider scene has no arm and ignores those), the pusher pad's solref time
+(Panda only: the slider scene has no arm and ignores those), the gear spring of an elastic joint
+(``joint_stiffness_nm_per_rad`` > 0: a second hinge on the joint's axis in the same body, so the
+link angle is motor + spring angle, the actuator and the armature stay on the motor hinge, and the
+measured angle is the link's), the pusher pad's solref time
 constant, and the cube pose with the push start (the Panda's ``push_start`` site, the slider's
 carriage) moved with it so the gap to the cube face stays the MJCF's. The profile's loop
 parameters (latency, measurement filter, speed scale) are the push loop's business (push.py); its
@@ -59,7 +62,12 @@ class Scene:
     model: mujoco.MjModel
     n_robot_joints: int
     robot_qpos: np.ndarray  # qpos addresses of the robot joints
-    robot_dof: np.ndarray  # dof addresses of the robot joints
+    robot_dof: np.ndarray  # dof addresses of the robot joints (the motor side of an elastic one)
+    # Elastic joints (robot profile joint_stiffness_nm_per_rad > 0): which robot joints, and the
+    # qpos / dof addresses of their link-side spring hinges. The measured joint angle is motor + spring.
+    elastic_joints: np.ndarray
+    elastic_qpos: np.ndarray
+    elastic_dof: np.ndarray
     cube_body: int
     cube_geom: int
     pusher_geom: int
@@ -74,6 +82,20 @@ class Scene:
     q_start_rad: np.ndarray  # (n_robot_joints,)
     kinematics: PandaKinematics | None  # None for the slider
     pusher_start_m: np.ndarray  # slider: carriage origin at q = 0
+
+    def joint_positions(self, qpos: np.ndarray) -> np.ndarray:
+        """The measured (link-side) joint angles (n, J) from a batch's qpos."""
+        q = qpos[:, self.robot_qpos].copy()  # C order: the same bits at any batch size
+        if len(self.elastic_joints):
+            q[:, self.elastic_joints] += qpos[:, self.elastic_qpos]
+        return q
+
+    def joint_velocities(self, qvel: np.ndarray) -> np.ndarray:
+        """The measured joint speeds (..., J) from qvel (..., nv)."""
+        qd = qvel[..., self.robot_dof].copy()
+        if len(self.elastic_joints):
+            qd[..., self.elastic_joints] += qvel[..., self.elastic_dof]
+        return qd
 
     @property
     def timestep_s(self) -> float:
@@ -179,6 +201,13 @@ def _build_model(kind: SceneKind, mode: ContactMode, values: dict) -> mujoco.MjM
             damping[0] = values["joint_damping_nms_per_rad"][i]
             joint.damping = damping
             joint.frictionloss = values["joint_frictionloss_nm"][i]
+            stiffness = values["joint_stiffness_nm_per_rad"][i]
+            if stiffness > 0:  # the gear spring: a second hinge on the same axis, link side
+                spring_damping = values["joint_elastic_damping_nms_per_rad"][i]
+                spec.body(f"link{i + 1}").add_joint(
+                    name=f"{name}_elastic", type=mujoco.mjtJoint.mjJNT_HINGE, axis=joint.axis,
+                    pos=joint.pos, stiffness=stiffness, damping=[spring_damping, 0, 0], armature=0.0,
+                    frictionloss=0.0)
             # intvelocity: force = gain·act + bias, gain = kp, bias = [0, −kp, −kv]
             act = spec.actuator(name)
             kp, kv = values["impedance_kp_nm_per_rad"][i], values["impedance_kd_nms_per_rad"][i]
@@ -219,6 +248,11 @@ def _scene_from_model(kind: SceneKind, mode: ContactMode, model: mujoco.MjModel)
     joints = [model.joint(n) for n in names]
     robot_qpos = np.array([int(j.qposadr[0]) for j in joints])
     robot_dof = np.array([int(j.dofadr[0]) for j in joints])
+    elastic = [(i, model.joint(f"{n}_elastic")) for i, n in enumerate(names)
+               if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_elastic") >= 0]
+    elastic_joints = np.array([i for i, _ in elastic], dtype=np.int64)
+    elastic_qpos = np.array([int(j.qposadr[0]) for _, j in elastic], dtype=np.int64)
+    elastic_dof = np.array([int(j.dofadr[0]) for _, j in elastic], dtype=np.int64)
     cube_joint = model.joint("cube" if mode is ContactMode.CONTACT else "cube_x")
     cube_body = model.body("cube").id
     cube_geom = model.geom("cube")
@@ -239,7 +273,8 @@ def _scene_from_model(kind: SceneKind, mode: ContactMode, model: mujoco.MjModel)
         pusher_start = data.xpos[model.body("carriage").id].copy()
     return Scene(
         kind=kind, mode=mode, model=model, n_robot_joints=len(names), robot_qpos=robot_qpos,
-        robot_dof=robot_dof, cube_body=cube_body, cube_geom=cube_geom.id,
+        robot_dof=robot_dof, elastic_joints=elastic_joints, elastic_qpos=elastic_qpos,
+        elastic_dof=elastic_dof, cube_body=cube_body, cube_geom=cube_geom.id,
         pusher_geom=model.geom("pusher").id, cube_qpos=int(cube_joint.qposadr[0]),
         cube_dof=int(cube_joint.dofadr[0]), cube_half_size_m=cube_geom.size.copy(),
         cube_start_m=data.xpos[cube_body].copy(), pusher_on_cube=_sensor(model, "pusher_on_cube"),

@@ -88,6 +88,11 @@ def test_report_metrics_on_synthetic_traces():
     assert r.ratio == pytest.approx(r.corrected_gap_mps / 0.0005)  # the smaller μ change
     d = r.to_dict()
     assert d["rmse_mm_s"] == pytest.approx(3.0) and len(d["traces_mm_s"]["real_mean"]) == 80
+    # before contact only: here the same constant offset
+    assert r.lead_rmse_mps == pytest.approx(0.003) and d["lead_rmse_mm_s"] == pytest.approx(3.0)
+    lead_only = {**sim, "nominal": sim["nominal"] - 0.003 * (np.arange(80) >= RULE.window.start)}
+    assert compare_condition("toy", 0.5, 0.3, real, lead_only, RULE).lead_rmse_mps == pytest.approx(0.003)
+    assert compare_condition("toy", 0.5, 0.3, real, lead_only, RULE).rmse_mps == pytest.approx(0.0, abs=1e-12)
     assert corrected_gap_mps(0.001, 0.004, 4) == 0.0  # a gap inside the noise floor is none
 
 

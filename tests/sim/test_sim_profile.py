@@ -116,7 +116,10 @@ CHANGES = {
     "measurement_filter_s": 0.02, "speed_scale": 0.98, "pad_solref_timeconst_s": 0.02,
     "cube_center_x_m": 0.52, "cube_center_y_m": 0.05,
     "noise_sigma_mps": 0.004, "noise_ar1": 0.5, "noise_ar2": 0.1,
+    "joint_stiffness_nm_per_rad": [5000.0] * 4 + [0.0] * 3, "joint_elastic_damping_nms_per_rad": [20.0] * 7,
 }
+# What a parameter needs to act at all: the damping of a gear spring needs a spring.
+CONTEXT = {"joint_elastic_damping_nms_per_rad": {"joint_stiffness_nm_per_rad": [5000.0] * 4 + [0.0] * 3}}
 
 
 def test_every_parameter_is_covered():
@@ -125,7 +128,8 @@ def test_every_parameter_is_covered():
 
 @pytest.mark.parametrize("name", list(CHANGES))
 def test_each_parameter_changes_a_push_or_is_noise_only(name):
-    ref, p = _push(), _push(BASE.replace(**{name: CHANGES[name]}))
+    base = BASE.replace(**CONTEXT.get(name, {}))
+    ref, p = _push(base), _push(base.replace(**{name: CHANGES[name]}))
     assert p.ok
     n = min(p.ee.linear_velocity_mps.shape[0], ref.ee.linear_velocity_mps.shape[0])
     change = np.abs(p.ee.linear_velocity_mps[:n, 1] - ref.ee.linear_velocity_mps[:n, 1]).max()
