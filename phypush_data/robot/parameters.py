@@ -81,6 +81,11 @@ PARAMETERS: dict[str, ParameterSpec] = dict([
     # would see a flat objective
     _spec("pad_solref_timeconst_s", "s", 1, 0.004, 0.1, "scene",
           "time constant of the pusher pad's contact (MJCF solref[0]; damping ratio stays the MJCF's)"),
+    # Added in session 6, so older profiles read at the MJCF's value. It is the table surface's
+    # compliance as much as the arm's, so a lab fits it per surface if the surfaces differ.
+    _spec("cube_contact_solref_timeconst_s", "s", 1, 0.004, 0.1, "scene",
+          "time constant of the cube-table contact (MJCF solref[0] of the cube geom; friction builds this fast)",
+          neutral=0.02),
     _spec("cube_center_x_m", "m", 1, 0.35, 0.65, "scene",
           "cube centre in front of the robot base; the push start follows it with the same gap"),
     _spec("cube_center_y_m", "m", 1, -0.25, 0.25, "scene",

@@ -90,6 +90,8 @@ def apply_model(scene: Scene, batch: mujoco.batch.Batch, bd: BatchDraws, mass_kg
             batch.expand("actuator_biasprm")[:, act, 2] = -_vector(bd.profiles, "impedance_kd_nms_per_rad")
     if "pad_solref_timeconst_s" in randomized:
         batch.expand("geom_solref")[:, scene.pusher_geom, 0] = _vector(bd.profiles, "pad_solref_timeconst_s")
+    if "cube_contact_solref_timeconst_s" in randomized:
+        batch.expand("geom_solref")[:, scene.cube_geom, 0] = _vector(bd.profiles, "cube_contact_solref_timeconst_s")
     if "cube_edge_m" in randomized:
         _resize_cube(scene, batch, bd.cube_half_m, np.asarray(mass_kg, dtype=np.float64))
     batch.set_const()

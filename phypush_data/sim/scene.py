@@ -8,7 +8,7 @@ profile, then compiled: joint armature, damping and frictionloss and the impedan
 (``joint_stiffness_nm_per_rad`` > 0: a second hinge on the joint's axis in the same body, so the
 link angle is motor + spring angle, the actuator and the armature stay on the motor hinge, and the
 measured angle is the link's), the pusher pad's solref time
-constant, and the cube pose with the push start (the Panda's ``push_start`` site, the slider's
+constant, the cube-table contact's, and the cube pose with the push start (the Panda's ``push_start`` site, the slider's
 carriage) moved with it so the gap to the cube face stays the MJCF's. The profile's loop
 parameters (latency, measurement filter, speed scale) are the push loop's business (push.py); its
 noise model is applied only by randomization. Scenes are cached per (kind, mode, the profile values
@@ -218,6 +218,10 @@ def _build_model(kind: SceneKind, mode: ContactMode, values: dict) -> mujoco.MjM
     solref = pusher.solref
     solref[0] = values["pad_solref_timeconst_s"]
     pusher.solref = solref
+    cube_geom = spec.geom("cube")  # its priority sets the cube-table contact (the pad's, pad-cube)
+    cube_solref = cube_geom.solref
+    cube_solref[0] = values["cube_contact_solref_timeconst_s"]
+    cube_geom.solref = cube_solref
     # Move the cube to the profile's centre and the push start by the same amount, so the gap
     # (and the time to contact) stays the MJCF's. Exact when the profile equals the MJCF.
     cube = spec.body("cube")

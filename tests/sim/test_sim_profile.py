@@ -40,7 +40,7 @@ def _mjcf_profile():
         joint_frictionloss_nm=m.dof_frictionloss[:7], impedance_kp_nm_per_rad=m.actuator_gainprm[:, 0],
         impedance_kd_nms_per_rad=-m.actuator_biasprm[:, 2], command_latency_s=0.0, measurement_filter_s=0.0,
         speed_scale=1.0, pad_solref_timeconst_s=m.geom_solref[m.geom("pusher").id, 0],
-        cube_center_x_m=cube[0], cube_center_y_m=cube[1])
+        cube_contact_solref_timeconst_s=m.geom_solref[m.geom("cube").id, 0], cube_center_x_m=cube[0], cube_center_y_m=cube[1])
 
 
 def _push(profile=BASE, scene=SceneKind.PANDA, contact=ContactMode.CONTACT, params=PUSH):
@@ -116,7 +116,7 @@ CHANGES = {
     "measurement_filter_s": 0.02, "speed_scale": 0.98, "pad_solref_timeconst_s": 0.02,
     "cube_center_x_m": 0.52, "cube_center_y_m": 0.05,
     "noise_sigma_mps": 0.004, "noise_ar1": 0.5, "noise_ar2": 0.1,
-    "joint_stiffness_nm_per_rad": [5000.0] * 4 + [0.0] * 3, "joint_elastic_damping_nms_per_rad": [20.0] * 7,
+    "cube_contact_solref_timeconst_s": 0.005, "joint_stiffness_nm_per_rad": [5000.0] * 4 + [0.0] * 3, "joint_elastic_damping_nms_per_rad": [20.0] * 7,
 }
 # What a parameter needs to act at all: the damping of a gear spring needs a spring.
 CONTEXT = {"joint_elastic_damping_nms_per_rad": {"joint_stiffness_nm_per_rad": [5000.0] * 4 + [0.0] * 3}}

@@ -52,6 +52,7 @@ PHYSICS = parse_randomization(_file(
     + _entry("impedance_kp_nm_per_rad", "scale", 0.7, 1.3, "1", extra='joints = "shared"')
     + _entry("impedance_kd_nms_per_rad", "scale", 0.7, 1.3, "1", extra='distribution = "log-uniform"')
     + _entry("pad_solref_timeconst_s", "range", 0.004, 0.02, "s")
+    + _entry("cube_contact_solref_timeconst_s", "range", 0.005, 0.05, "s")
     + _entry("command_latency_s", "range", 0.0, 0.02, "s")
     + _entry("measurement_filter_s", "range", 0.0, 0.02, "s")
     + _entry("speed_scale", "range", 0.95, 1.05, "1")))
