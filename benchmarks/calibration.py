@@ -6,8 +6,9 @@
 Runs ``phypush_data.calibrate`` (what ``phypush-data calibrate`` runs) on every condition folder of
 ``<real-dir>/calibration``: per condition the mean-trace RMSE over the model window, the noise
 floor, the noise-corrected gap / Δμ-sensitivity ratio and the shape figures, for the shipped
-default profile (or ``--profile``). ``--fit`` also fits the profile and reports the
-leave-one-condition-out scores. ``bounds`` checks issue 12's targets on every condition of
+default profile (or ``--profile``), and the μ that fits each condition best at its labelled mass
+(``label_scan``: a close fit there means the shape is right and the μ label is what differs).
+``--fit`` also fits the profile and reports the leave-one-condition-out scores. ``bounds`` checks issue 12's targets on every condition of
 0.498 kg or more (RMSE ≤ 1.0 mm/s, ratio ≤ 0.5; the 0.390 kg cube's 5-push mean is too noisy to
 hold to them and is reported without a bound).
 
@@ -56,7 +57,7 @@ def run(real_dir: Path, profile_path: Path | None, options: CalibrationOptions) 
     d = report_dict(result, traces=False)
     out = {"benchmark": "calibration", "profile": profile.name, "profile_content_id": profile.content_id(),
            "start": d["start"], "bounds_start": _bounds(d["start"]["conditions"]),
-           "noise_model": d["noise_model"], "approach_ripple": d["approach_ripple"], "conditions": d["conditions"], "warnings": d["warnings"],
+           "noise_model": d["noise_model"], "approach_ripple": d["approach_ripple"], "best_mu": d["best_mu"], "conditions": d["conditions"], "warnings": d["warnings"],
            "options": d["options"]}
     if "fit" in d:
         out["fit"] = d["fit"]
@@ -84,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"benchmark": "calibration", "error": f"no real logs at {args.real_dir}"}))
         return 3
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params.split(",")),
-                                 max_evals=args.max_evals, nthread=args.threads)
+                                 max_evals=args.max_evals, nthread=args.threads, scan_mu=True)
     print(json.dumps(run(args.real_dir, args.profile, options), indent=2))
     return 0
 

@@ -59,6 +59,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-loo", action="store_true", help="skip the leave-one-condition-out fits")
     p.add_argument("--phases", type=positive_int, default=8, metavar="N",
                    help="simulated pushes per condition and variant (default 8)")
+    p.add_argument("--scan-mu", action="store_true",
+                   help="also find, per condition at its labelled mass, the μ whose simulated trace fits the real "
+                        "one best (0.01 steps): a close fit there means the shape is right and the μ label differs")
     p.add_argument("--noise-draws", type=int, default=0, metavar="N",
                    help="also cut each simulated push N times with the fitted real sensor noise added, the window "
                         "re-found on each copy, as on a real push (default 0: the clean pushes)")
@@ -118,6 +121,11 @@ def _print_text(result, d: dict, written: dict) -> None:
     if noise:
         print(f"noise model: σ {noise['sigma_mm_s']:.2f} mm/s, φ1 {noise['phi1']:.3f}, φ2 {noise['phi2']:.3f} "
               f"(lag-1 {noise['lag1']:.2f}, lag-2 {noise['lag2']:.2f}; {noise['samples']} samples)")
+    if d.get("best_mu"):
+        print("best μ at the labelled mass (start profile): condition, label → best, RMSE at label → at best (mm/s)")
+        for b in d["best_mu"]:
+            print(f"  {b['condition'][:34]:34s} {b['mu_label']:.3f} → {b['mu_best']:.2f}   "
+                  f"{b['rmse_label_mm_s']:.2f} → {b['rmse_best_mm_s']:.2f}")
     ripple = d.get("approach_ripple")
     if ripple:
         print(f"approach ripple, the same in every push: {ripple['common_rms_mm_s']:.2f} mm/s RMS (split-half r "
@@ -161,7 +169,7 @@ def run(args) -> int:
     profile = load_profile(args.profile) if args.profile is not None else default_profile()
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params), method=args.method,
                                  max_evals=args.max_evals, leave_one_out=not args.no_loo, nthread=args.threads,
-                                 noise_draws=args.noise_draws, name=args.name)
+                                 noise_draws=args.noise_draws, scan_mu=args.scan_mu, name=args.name)
     bar = progress_bar(total=None, desc="calibrate", unit="sim")
     with bar:
         def advance(n: int, total: int) -> None:

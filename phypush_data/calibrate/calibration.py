@@ -20,6 +20,7 @@ import numpy as np
 
 from phypush_data.calibrate import fit as fitting
 from phypush_data.calibrate.conditions import Condition, RealPush, load_conditions
+from phypush_data.calibrate.label_scan import BestMu, best_mu
 from phypush_data.calibrate.noise import ApproachRipple, NoiseModel, approach_ripple, fit_noise
 from phypush_data.calibrate.report import ConditionReport, compare_condition, variant_labels
 from phypush_data.calibrate.simulation import SimRequest, check_geometry, simulate_traces
@@ -46,19 +47,21 @@ class CalibrationOptions:
     # the model fitted to these real pushes (the profile's own when too few steady samples)
     noise_draws: int = 0
     seed: int = 0
+    scan_mu: bool = False  # also find, per condition, the μ that fits best at its mass (label_scan.py)
     name: str | None = None  # of the written profile (default: the start's, + "_fitted" after a fit)
 
     def planned_evaluations(self, n_conditions: int) -> int:
         """Simulator evaluations a progress bar should expect (fits may stop earlier)."""
+        scan = 2 if self.scan_mu else 0  # a coarse and a fine batch
         if not self.fit:
-            return 1
+            return 1 + scan
         loo = n_conditions if self.leave_one_out and n_conditions > 1 else 0
-        return 1 + (1 + loo) * (self.max_evals + 1)
+        return 1 + scan + (1 + loo) * (self.max_evals + 1)
 
     def to_dict(self) -> dict:
         return {"phases": self.phases, "rule": self.rule.to_dict(), "fit": self.fit, "params": list(self.params),
                 "method": self.method, "max_evals": self.max_evals, "leave_one_out": self.leave_one_out,
-                "noise_draws": self.noise_draws, "seed": self.seed}
+                "noise_draws": self.noise_draws, "seed": self.seed, "scan_mu": self.scan_mu}
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class CalibrationResult:
     warnings: list[str] = field(default_factory=list)
     options: CalibrationOptions = field(default_factory=CalibrationOptions)
     ripple: ApproachRipple | None = None  # the approach's common ripple (noise.approach_ripple)
+    best_mu: list[BestMu] | None = None  # options.scan_mu: at the start profile
 
     def summary(self, reports: Sequence[ConditionReport]) -> dict:
         return {"mean_rmse_mm_s": float(np.mean([1e3 * r.rmse_mps for r in reports])),
@@ -116,6 +120,8 @@ class CalibrationResult:
                       "conditions": [r.to_dict(traces=traces) for r in self.start]},
             "options": self.options.to_dict(), "warnings": self.warnings, "version": __version__,
         }
+        if self.best_mu is not None:
+            d["best_mu"] = [b.to_dict() for b in self.best_mu]
         if self.fit is not None:
             d["fit"] = {"method": self.fit.method, "values": self.fit.values(),
                         "scale_factors": {p.text: x for p, x in zip(self.fit.params, self.fit.x) if p.scale},
@@ -274,6 +280,9 @@ def calibrate(paths, profile, options: CalibrationOptions = CalibrationOptions()
     ripple = approach_ripple((q, s) for p in prepared for q, s in zip(p.pushes, p.starts))
     result = CalibrationResult(prepared, noise, start, profile, profile, warnings=warnings, options=options,
                                ripple=ripple)
+    if options.scan_mu:
+        result.best_mu = best_mu(profile, prepared, options)
+        advance(2)
     if options.fit:
         folds = list(range(len(prepared))) if options.leave_one_out and len(prepared) > 1 else []
         jobs = [FitJob(profile, tuple(prepared), options, sim_noise, held_out) for held_out in [None, *folds]]

@@ -87,3 +87,24 @@ def test_the_residual_spans_tell_a_shared_error_from_separate_ones():
     assert spans["lead"]["common_rms_mm_s"] == pytest.approx(np.sqrt(np.mean(shared[:rule.window.start] ** 2)), rel=0.1)
     assert spans["dip"]["mean_pairwise_correlation"] < spans["lead"]["mean_pairwise_correlation"] - 0.3
     assert set(spans["dip"]["rms_mm_s"]) == {"c0", "c1", "c2", "c3"}
+
+
+# -- label_scan: the μ the simulator needs at a condition's mass --------------------------------------
+def test_the_mu_scan_finds_the_mu_that_made_the_trace_not_the_label():
+    from phypush_data.calibrate import CalibrationOptions, Condition, PreparedCondition
+    from phypush_data.calibrate.label_scan import best_mu
+    from phypush_data.calibrate.simulation import SimRequest, simulate_traces
+    from phypush_data.robot import default_profile
+
+    profile, options = default_profile(), CalibrationOptions(phases=2, nthread=2)
+    cases = [("light", 0.6, 0.31, 0.40), ("heavy", 1.4, 0.52, 0.45)]  # name, mass, true μ, label
+    truth = simulate_traces(profile, [SimRequest(m, mu, 0.08) for _, m, mu, _ in cases], phases=2, nthread=2)
+    prepared = [PreparedCondition(Condition(name, "cube", "felt", m, label, 0.08, (0.15,) * 3, "test", ()),
+                                  t.traces_mps, (), (), (0, 0))
+                for (name, m, _, label), t in zip(cases, truth)]
+    found = best_mu(profile, prepared, options)
+    assert [b.condition for b in found] == ["light", "heavy"]
+    for b, (_, _, mu, label) in zip(found, cases):
+        assert b.mu_best == pytest.approx(mu, abs=1e-9)  # on the 0.01 grid: exactly the μ simulated
+        assert b.rmse_best_mps < 1e-9 < 1e-4 < b.rmse_label_mps and b.mu_label == label
+        assert b.to_dict()["mu_best_minus_label"] == pytest.approx(mu - label)
