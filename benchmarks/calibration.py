@@ -1,14 +1,16 @@
 """Sim-to-real calibration: a robot profile against the real Franka pushes; prints JSON.
 
     python benchmarks/calibration.py [--real-dir ../shared/real-franka] [--profile P.toml] [--phases 8]
-                                     [--fit [--params A,B] [--max-evals 200]]
+                                     [--fit [--params A,B] [--max-evals 200]] [--refit-at-best-mu]
 
 Runs ``phypush_data.calibrate`` (what ``phypush-data calibrate`` runs) on every condition folder of
 ``<real-dir>/calibration``: per condition the mean-trace RMSE over the model window, the noise
 floor, the noise-corrected gap / Δμ-sensitivity ratio and the shape figures, for the shipped
 default profile (or ``--profile``), and the μ that fits each condition best at its labelled mass
 (``label_scan``: a close fit there means the shape is right and the μ label is what differs).
-``--fit`` also fits the profile and reports the leave-one-condition-out scores. ``bounds`` checks issue 12's targets on every condition of
+``--fit`` also fits the profile and reports the leave-one-condition-out scores;
+``--refit-at-best-mu`` refits the ``--params`` with each condition at its best μ instead of its label and scores
+the refit both ways (how much of the calibrated arm hinges on the μ labels' errors). ``bounds`` checks issue 12's targets on every condition of
 0.498 kg or more (RMSE ≤ 1.0 mm/s, ratio ≤ 0.5; the 0.390 kg cube's 5-push mean is too noisy to
 hold to them and is reported without a bound).
 
@@ -18,6 +20,7 @@ default ``<repo>/../shared/real-franka``. Exit code 0; 3 when the logs are missi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -29,7 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from phypush_data.calibrate import DEFAULT_PARAMS, CalibrationOptions, calibrate
-from phypush_data.calibrate.calibration import report_dict
+from phypush_data.calibrate.calibration import fit_prepared, prepare, report_dict, score
+from phypush_data.calibrate.conditions import load_conditions
+from phypush_data.calibrate.label_scan import best_mu
 from phypush_data.robot import default_profile, load_profile
 
 REPO = Path(__file__).resolve().parent.parent
@@ -47,6 +52,24 @@ def _bounds(conditions: list[dict]) -> dict:
     return {"rmse_bound_mm_s": RMSE_BOUND_MM_S, "ratio_bound": RATIO_BOUND, "min_mass_kg": BOUND_MIN_MASS_KG,
             "conditions": rows, "all_met": all(r["rmse_ok"] and r["ratio_ok"] for r in rows),
             "unbounded": [c["condition"] for c in conditions if c not in held]}
+
+
+def refit_at_best_mu(real_dir: Path, profile, options: CalibrationOptions) -> dict:
+    """Set each condition's μ to the one its trace fits best, refit the arm, and score the refit at
+    those μ and at the labels: how much of the calibrated arm hinges on the μ labels' errors."""
+    prepared = prepare(load_conditions([real_dir / "calibration"]), options.rule, [])
+    best = best_mu(profile, prepared, options)
+    moved = [dataclasses.replace(p, condition=dataclasses.replace(p.condition, mu=b.mu_best))
+             for p, b in zip(prepared, best)]
+    fit = fit_prepared(profile, moved, dataclasses.replace(options, fit=True))
+
+    def rmse(p, conditions) -> dict:
+        return {r.name: 1e3 * r.rmse_mps for r in score(p, conditions, options)}
+
+    return {"best_mu": {b.condition: b.mu_best for b in best}, "values": fit.values(),
+            "evaluations": fit.evaluations, "rmse_at_best_mu_mm_s": {"start": rmse(profile, moved),
+                                                                   "refit": rmse(fit.profile, moved)},
+            "rmse_at_labels_mm_s": {"start": rmse(profile, prepared), "refit": rmse(fit.profile, prepared)}}
 
 
 def run(real_dir: Path, profile_path: Path | None, options: CalibrationOptions) -> dict:
@@ -80,13 +103,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", default=",".join(DEFAULT_PARAMS))
     parser.add_argument("--max-evals", type=int, default=200)
     parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--refit-at-best-mu", action="store_true",
+                        help="also refit --params with each condition at its best μ (refit_at_best_mu)")
     args = parser.parse_args(argv)
     if not (args.real_dir / "calibration").is_dir():
         print(json.dumps({"benchmark": "calibration", "error": f"no real logs at {args.real_dir}"}))
         return 3
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params.split(",")),
                                  max_evals=args.max_evals, nthread=args.threads, scan_mu=True)
-    print(json.dumps(run(args.real_dir, args.profile, options), indent=2))
+    out = run(args.real_dir, args.profile, options)
+    if args.refit_at_best_mu:
+        profile = load_profile(args.profile) if args.profile else default_profile()
+        out["refit_at_best_mu"] = refit_at_best_mu(args.real_dir, profile, options)
+    print(json.dumps(out, indent=2))
     return 0
 
 

@@ -71,3 +71,16 @@ def write_pushes(path: Path, n_pushes: int, samples_per_push: int = 120, *, trut
                 push.add_event(PushEvent(t0 + 40 * PERIOD_NS, EventKind.CONTACT, sample_index=40))
                 if truth:
                     push.add_truth(truth_samples(samples_per_push, t0, rng=np.random.default_rng(100 + k)))
+
+
+def load_benchmark(name: str):
+    """The module ``benchmarks/<name>.py`` (the benchmarks are scripts, not a package)."""
+    import importlib.util
+    import sys
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module

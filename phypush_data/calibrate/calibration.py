@@ -205,7 +205,9 @@ def _residual_fn(prepared: Sequence[PreparedCondition], options: CalibrationOpti
     return residuals
 
 
-def _fit(profile, prepared, options: CalibrationOptions, noise: NoiseModel | None, progress) -> fitting.FitResult:
+def fit_prepared(profile, prepared, options: CalibrationOptions, noise: NoiseModel | None = None,
+                 progress: Callable[[int], None] = lambda n: None) -> fitting.FitResult:
+    """Fit ``options.params`` of ``profile`` to prepared conditions (their labels as they stand)."""
     params = fitting.parse_parameters(options.params, profile)
     done = [0]
 
@@ -235,11 +237,11 @@ def run_fit_job(job: FitJob, progress: Callable[[int], None] | None = None):
     call this; ``progress(n)`` advances by simulator evaluations."""
     advance = progress or (lambda n: None)
     if job.held_out is None:
-        fit = _fit(job.profile, job.prepared, job.options, job.noise, advance)
+        fit = fit_prepared(job.profile, job.prepared, job.options, job.noise, advance)
         return fit, score(fit.profile, job.prepared, job.options, job.noise)
     k = job.held_out
     others = [q for j, q in enumerate(job.prepared) if j != k]
-    loo = _fit(job.profile, others, job.options, job.noise, advance)
+    loo = fit_prepared(job.profile, others, job.options, job.noise, advance)
     return HeldOut(job.prepared[k].condition.name, loo, score(loo.profile, [job.prepared[k]], job.options, job.noise)[0])
 
 

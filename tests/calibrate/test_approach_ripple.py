@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from factories import load_benchmark
 from phypush_data.calibrate.conditions import RealPush
 from phypush_data.calibrate.noise import MIN_RIPPLE_PUSHES, approach_ripple
 
@@ -48,16 +49,7 @@ def test_too_few_whole_pushes_give_no_split():
 
 # -- benchmarks/approach_ripple.py ------------------------------------------------------------------
 def _benchmark():
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "approach_ripple.py"
-    spec = importlib.util.spec_from_file_location("approach_ripple_benchmark", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("approach_ripple")
 
 
 def test_the_extrapolation_check_carries_a_steady_line_and_not_a_chirp():
