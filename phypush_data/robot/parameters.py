@@ -61,7 +61,9 @@ PARAMETERS: dict[str, ParameterSpec] = dict([
     # Series elasticity of each joint's gear (harmonic drive): a second hinge on the joint's axis, with
     # the rotor (joint_armature_kgm2), the friction and the impedance on the motor side (MuJoCo's
     # actuator reads its own hinge) and the link behind the spring; the robot measures the link
-    # side. 0: a rigid joint (no extra hinge). Fitted to the real pushes it goes stiff (README).
+    # side. 0: a rigid joint (no extra hinge). Fitted to the real pushes it goes stiff (README). A stiff
+    # spring needs a short time step: at 2 ms, with 5 N·m·s/rad across it, 3e4 N·m/rad on joints 1-4
+    # (1e4 on 5-7) runs and 1e5 (3e4) does not; such pushes fail with reason "unstable" (measured).
     _spec("joint_stiffness_nm_per_rad", "N*m/rad", 7, 0.0, 1e6, "arm",
           "gear stiffness between rotor and link (0: rigid); the link angle is measured", neutral=0.0),
     _spec("joint_elastic_damping_nms_per_rad", "N*m*s/rad", 7, 0.0, 100.0, "arm",
