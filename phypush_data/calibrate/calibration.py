@@ -121,7 +121,7 @@ class CalibrationResult:
             "options": self.options.to_dict(), "warnings": self.warnings, "version": __version__,
         }
         if self.best_mu is not None:
-            d["best_mu"] = [b.to_dict() for b in self.best_mu]
+            d["best_mu"] = [b.to_dict(traces=traces) for b in self.best_mu]
         if self.fit is not None:
             d["fit"] = {"method": self.fit.method, "values": self.fit.values(),
                         "scale_factors": {p.text: x for p, x in zip(self.fit.params, self.fit.x) if p.scale},
@@ -361,5 +361,5 @@ def write_report(result: CalibrationResult, folder: str | Path) -> dict[str, Pat
     finally:
         tmp.unlink(missing_ok=True)
     figure = draw(result.start, folder / "calibration.png", rule=result.options.rule, fitted=result.fitted,
-                  start_label=f"sim ({result.start_profile.name})")
+                  start_label=f"sim ({result.start_profile.name})", best_mu=result.best_mu)
     return {"report": target, "figure": figure}

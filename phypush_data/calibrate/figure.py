@@ -21,7 +21,9 @@ DPI = 110
 
 
 def draw(start: Sequence[ConditionReport], out_png: str | Path, *, rule: TraceRule = TraceRule(),
-         fitted: Sequence[ConditionReport] | None = None, start_label: str = "sim") -> Path:
+         fitted: Sequence[ConditionReport] | None = None, start_label: str = "sim",
+         best_mu: Sequence | None = None) -> Path:
+    """``best_mu``: ``label_scan.BestMu`` per condition (``calibrate --scan-mu``), drawn in purple."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -48,6 +50,10 @@ def draw(start: Sequence[ConditionReport], out_png: str | Path, *, rule: TraceRu
             f = fitted[k]
             ax.plot(t_ms, 1e3 * np.asarray(f.traces_mps["sim"]), color="tab:green", lw=1.4,
                     label=f"sim (fitted): {1e3 * f.rmse_mps:.2f} mm/s, ratio {f.ratio:.2f}")
+        if best_mu is not None and len(best_mu[k].trace_mps):
+            b = best_mu[k]
+            ax.plot(t_ms, 1e3 * np.asarray(b.trace_mps), color="tab:purple", lw=1.2, ls="-.",
+                    label=f"sim at its best μ {b.mu_best:.2f}: {1e3 * b.rmse_best_mps:.2f} mm/s")
         ax.set_title(f"{r.name}\n{r.mass_kg:g} kg, μ {r.mu:g}", fontsize=9)
         ax.set_xlabel("time from contact (ms)")
         ax.set_ylabel("EE velocity (mm/s)")

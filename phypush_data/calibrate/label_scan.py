@@ -31,14 +31,19 @@ class BestMu:
     mu_best: float
     rmse_best_mps: float  # window RMSE against the real mean trace at mu_best
     rmse_label_mps: float  # at the label, from the same scan's simulation settings
+    trace_mps: tuple[float, ...] = ()  # the simulated mean trace at mu_best, cut-trace frame
 
-    def to_dict(self) -> dict:
-        return {"condition": self.condition, "mu_label": self.mu_label, "mu_best": self.mu_best,
-                "mu_best_minus_label": self.mu_best - self.mu_label, "rmse_best_mm_s": 1e3 * self.rmse_best_mps,
-                "rmse_label_mm_s": 1e3 * self.rmse_label_mps}
+    def to_dict(self, *, traces: bool = True) -> dict:
+        d = {"condition": self.condition, "mu_label": self.mu_label, "mu_best": self.mu_best,
+             "mu_best_minus_label": self.mu_best - self.mu_label, "rmse_best_mm_s": 1e3 * self.rmse_best_mps,
+             "rmse_label_mm_s": 1e3 * self.rmse_label_mps}
+        if traces:
+            d["trace_mm_s"] = [round(1e3 * x, 4) for x in self.trace_mps]
+        return d
 
 
-def _rmse(profile, prepared, mus_per_condition, options) -> list[np.ndarray]:
+def _scan(profile, prepared, mus_per_condition, options) -> list[tuple[np.ndarray, list]]:
+    """Per condition: (window RMSE per μ, simulated mean trace per μ)."""
     w = options.rule.window
     requests = [SimRequest(p.condition.mass_kg, float(mu), p.condition.speed_mps)
                 for p, mus in zip(prepared, mus_per_condition) for mu in mus]
@@ -47,12 +52,13 @@ def _rmse(profile, prepared, mus_per_condition, options) -> list[np.ndarray]:
     out = []
     for p, mus in zip(prepared, mus_per_condition):
         real = p.real_mean_mps[w]
-        errors = []
+        errors, means = [], []
         for _ in mus:
             s = next(sims)
-            errors.append(np.sqrt(np.mean((s.traces_mps.mean(axis=0)[w] - real) ** 2)) if len(s.traces_mps)
-                          else np.inf)
-        out.append(np.array(errors))
+            mean = s.traces_mps.mean(axis=0) if len(s.traces_mps) else None
+            means.append(mean)
+            errors.append(np.inf if mean is None else np.sqrt(np.mean((mean[w] - real) ** 2)))
+        out.append((np.array(errors), means))
     return out
 
 
@@ -60,15 +66,16 @@ def best_mu(profile, prepared: Sequence, options) -> list[BestMu]:
     """One ``BestMu`` per prepared condition (``calibration.PreparedCondition``), at ``options``'
     phases, rule and threads."""
     coarse = np.round(np.arange(MU_RANGE[0], MU_RANGE[1] + 1e-9, COARSE_STEP), 6)
-    first = _rmse(profile, prepared, [coarse] * len(prepared), options)
+    first = _scan(profile, prepared, [coarse] * len(prepared), options)
     fine = []
-    for p, err in zip(prepared, first):
+    for p, (err, _) in zip(prepared, first):
         centre = coarse[int(np.argmin(err))]
         grid = np.round(np.arange(centre - COARSE_STEP, centre + COARSE_STEP + 1e-9, FINE_STEP), 6)
         fine.append(np.append(grid[(grid >= MU_RANGE[0]) & (grid <= MU_RANGE[1])], p.condition.mu))
-    second = _rmse(profile, prepared, fine, options)
+    second = _scan(profile, prepared, fine, options)
     out = []
-    for p, mus, err in zip(prepared, fine, second):
+    for p, mus, (err, means) in zip(prepared, fine, second):
         k = int(np.argmin(err[:-1]))  # the last entry is the label itself
-        out.append(BestMu(p.condition.name, p.condition.mu, float(mus[k]), float(err[k]), float(err[-1])))
+        trace = () if means[k] is None else tuple(float(x) for x in means[k])
+        out.append(BestMu(p.condition.name, p.condition.mu, float(mus[k]), float(err[k]), float(err[-1]), trace))
     return out

@@ -82,7 +82,7 @@ def test_the_residual_spans_tell_a_shared_error_from_separate_ones():
 
 
 # -- label_scan: the μ the simulator needs at a condition's mass --------------------------------------
-def test_the_mu_scan_finds_the_mu_that_made_the_trace_not_the_label():
+def test_the_mu_scan_finds_the_mu_that_made_the_trace_not_the_label(tmp_path):
     from phypush_data.calibrate import CalibrationOptions, Condition, PreparedCondition
     from phypush_data.calibrate.label_scan import best_mu
     from phypush_data.calibrate.simulation import SimRequest, simulate_traces
@@ -100,3 +100,13 @@ def test_the_mu_scan_finds_the_mu_that_made_the_trace_not_the_label():
         assert b.mu_best == pytest.approx(mu, abs=1e-9)  # on the 0.01 grid: exactly the μ simulated
         assert b.rmse_best_mps < 1e-9 < 1e-4 < b.rmse_label_mps and b.mu_label == label
         assert b.to_dict()["mu_best_minus_label"] == pytest.approx(mu - label)
+    # its trace is the simulated one at that μ, drawn into the calibration figure
+    np.testing.assert_allclose(found[0].trace_mps, truth[0].traces_mps.mean(axis=0), atol=1e-12)
+    assert "trace_mm_s" not in found[0].to_dict(traces=False)
+    from phypush_data.calibrate import compare_condition
+    from phypush_data.calibrate.figure import draw
+
+    reports = [compare_condition(p.condition.name, p.condition.mass_kg, p.condition.mu, p.traces_mps,
+                                 {"nominal": p.traces_mps}) for p in prepared]
+    png = draw(reports, tmp_path / "c.png", best_mu=found)
+    assert png.stat().st_size > 10_000
