@@ -1,7 +1,8 @@
 """Sim-to-real calibration: a robot profile against the real Franka pushes; prints JSON.
 
     python benchmarks/calibration.py [--real-dir ../shared/real-franka] [--profile P.toml] [--phases 8]
-                                     [--fit [--params A,B] [--max-evals 200]] [--refit-at-best-mu]
+                                     [--fit [--params A,B] [--max-evals 200]] [--read-traces]
+                                     [--refit-at-best-mu]
 
 Runs ``phypush_data.calibrate`` (what ``phypush-data calibrate`` runs) on every condition folder of
 ``<real-dir>/calibration``: per condition the mean-trace RMSE over the model window, the noise
@@ -9,6 +10,8 @@ floor, the noise-corrected gap / Δμ-sensitivity ratio and the shape figures, f
 default profile (or ``--profile``), and the μ that fits each condition best at its labelled mass
 (``label_scan``: a close fit there means the shape is right and the μ label is what differs).
 ``--fit`` also fits the profile and reports the leave-one-condition-out scores;
+``--read-traces`` gives the simulator's own (m, μ) reading of each real mean trace (what a perfect
+simulation-trained estimator would read; compare a model's zero-shot readings with it);
 ``--refit-at-best-mu`` refits the ``--params`` with each condition at its best μ instead of its label and scores
 the refit both ways (how much of the calibrated arm hinges on the μ labels' errors). ``bounds`` checks issue 12's targets on every condition of
 0.498 kg or more (RMSE ≤ 1.0 mm/s, ratio ≤ 0.5; the 0.390 kg cube's 5-push mean is too noisy to
@@ -34,7 +37,7 @@ import numpy as np
 from phypush_data.calibrate import DEFAULT_PARAMS, CalibrationOptions, calibrate
 from phypush_data.calibrate.calibration import fit_prepared, prepare, report_dict, score
 from phypush_data.calibrate.conditions import load_conditions
-from phypush_data.calibrate.label_scan import best_mu
+from phypush_data.calibrate.label_scan import best_mu, simulator_reading
 from phypush_data.robot import default_profile, load_profile
 
 REPO = Path(__file__).resolve().parent.parent
@@ -103,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", default=",".join(DEFAULT_PARAMS))
     parser.add_argument("--max-evals", type=int, default=200)
     parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--read-traces", action="store_true",
+                        help="also give the simulator's own (m, μ) reading of each real mean trace (label_scan)")
     parser.add_argument("--refit-at-best-mu", action="store_true",
                         help="also refit --params with each condition at its best μ (refit_at_best_mu)")
     args = parser.parse_args(argv)
@@ -112,8 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params.split(",")),
                                  max_evals=args.max_evals, nthread=args.threads, scan_mu=True)
     out = run(args.real_dir, args.profile, options)
+    profile = load_profile(args.profile) if args.profile else default_profile()
+    if args.read_traces:
+        prepared = prepare(load_conditions([args.real_dir / "calibration"]), options.rule, [])
+        out["simulator_reading"] = [r.to_dict() for r in simulator_reading(profile, prepared, options)]
     if args.refit_at_best_mu:
-        profile = load_profile(args.profile) if args.profile else default_profile()
         out["refit_at_best_mu"] = refit_at_best_mu(args.real_dir, profile, options)
     print(json.dumps(out, indent=2))
     return 0

@@ -110,3 +110,21 @@ def test_the_mu_scan_finds_the_mu_that_made_the_trace_not_the_label(tmp_path):
                                  {"nominal": p.traces_mps}) for p in prepared]
     png = draw(reports, tmp_path / "c.png", best_mu=found)
     assert png.stat().st_size > 10_000
+
+
+def test_the_simulators_own_reading_recovers_the_mass_and_mu_that_made_a_trace():
+    from phypush_data.calibrate import CalibrationOptions, Condition, PreparedCondition
+    from phypush_data.calibrate.label_scan import simulator_reading
+    from phypush_data.calibrate.simulation import SimRequest, simulate_traces
+    from phypush_data.robot import default_profile
+
+    profile, options = default_profile(), CalibrationOptions(phases=1, nthread=2)
+    label_kg, true_kg, true_mu = 1.0, 0.87, 0.33  # read 13 % light: on the fine grid, off the coarse one
+    (truth,) = simulate_traces(profile, [SimRequest(true_kg, true_mu, 0.08)], phases=1, nthread=2)
+    prepared = [PreparedCondition(Condition("c", "cube", "felt", label_kg, 0.45, 0.08, (0.15,) * 3, "test", ()),
+                                  truth.traces_mps, (), (), (0, 0))]
+    (r,) = simulator_reading(profile, prepared, options)
+    assert r.mass_kg == pytest.approx(true_kg, abs=1e-9) and r.mu == pytest.approx(true_mu, abs=1e-9)
+    assert r.rmse_mps < 1e-9 and not r.at_edge
+    d = r.to_dict()
+    assert d["mass_error_pct"] == pytest.approx(-13.0) and d["mu_error"] == pytest.approx(0.33 - 0.45)
