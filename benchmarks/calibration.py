@@ -37,7 +37,7 @@ import numpy as np
 from phypush_data.calibrate import DEFAULT_PARAMS, CalibrationOptions, calibrate
 from phypush_data.calibrate.calibration import fit_prepared, prepare, report_dict, score
 from phypush_data.calibrate.conditions import load_conditions
-from phypush_data.calibrate.label_scan import best_mu, simulator_reading
+from phypush_data.calibrate.label_scan import best_mu
 from phypush_data.robot import default_profile, load_profile
 
 REPO = Path(__file__).resolve().parent.parent
@@ -83,7 +83,8 @@ def run(real_dir: Path, profile_path: Path | None, options: CalibrationOptions) 
     d = report_dict(result, traces=False)
     out = {"benchmark": "calibration", "profile": profile.name, "profile_content_id": profile.content_id(),
            "start": d["start"], "bounds_start": _bounds(d["start"]["conditions"]),
-           "noise_model": d["noise_model"], "approach_ripple": d["approach_ripple"], "best_mu": d["best_mu"], "conditions": d["conditions"], "warnings": d["warnings"],
+           "noise_model": d["noise_model"], "approach_ripple": d["approach_ripple"], "best_mu": d["best_mu"],
+           "simulator_reading": d.get("simulator_reading"), "conditions": d["conditions"], "warnings": d["warnings"],
            "options": d["options"]}
     if "fit" in d:
         out["fit"] = d["fit"]
@@ -115,12 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"benchmark": "calibration", "error": f"no real logs at {args.real_dir}"}))
         return 3
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params.split(",")),
-                                 max_evals=args.max_evals, nthread=args.threads, scan_mu=True)
+                                 max_evals=args.max_evals, nthread=args.threads, scan_mu=True,
+                                 read_traces=args.read_traces)
     out = run(args.real_dir, args.profile, options)
     profile = load_profile(args.profile) if args.profile else default_profile()
-    if args.read_traces:
-        prepared = prepare(load_conditions([args.real_dir / "calibration"]), options.rule, [])
-        out["simulator_reading"] = [r.to_dict() for r in simulator_reading(profile, prepared, options)]
     if args.refit_at_best_mu:
         out["refit_at_best_mu"] = refit_at_best_mu(args.real_dir, profile, options)
     print(json.dumps(out, indent=2))

@@ -62,6 +62,9 @@ def register(subparsers) -> None:
     p.add_argument("--scan-mu", action="store_true",
                    help="also find, per condition at its labelled mass, the μ whose simulated trace fits the real "
                         "one best (0.01 steps): a close fit there means the shape is right and the μ label differs")
+    p.add_argument("--read-traces", action="store_true",
+                   help="also give the simulator's own (m, μ) reading of each condition's real mean trace, what a "
+                        "perfect simulation-trained estimator would read (a few minutes)")
     p.add_argument("--noise-draws", type=int, default=0, metavar="N",
                    help="also cut each simulated push N times with the fitted real sensor noise added, the window "
                         "re-found on each copy, as on a real push (default 0: the clean pushes)")
@@ -126,6 +129,12 @@ def _print_text(result, d: dict, written: dict) -> None:
         for b in d["best_mu"]:
             print(f"  {b['condition'][:34]:34s} {b['mu_label']:.3f} → {b['mu_best']:.2f}   "
                   f"{b['rmse_label_mm_s']:.2f} → {b['rmse_best_mm_s']:.2f}")
+    if d.get("simulator_reading"):
+        print("what the simulator reads from each real mean trace (start profile): m (error), μ (error), RMSE")
+        for r in d["simulator_reading"]:
+            edge = "  (at the scan's edge: a bound)" if r["at_edge"] else ""
+            print(f"  {r['condition'][:34]:34s} {r['mass_kg']:.3f} kg ({r['mass_error_pct']:+.0f} %)  "
+                  f"μ {r['mu']:.2f} ({r['mu_error']:+.3f})  {r['rmse_mm_s']:.2f} mm/s{edge}")
     ripple = d.get("approach_ripple")
     if ripple:
         print(f"approach ripple, the same in every push: {ripple['common_rms_mm_s']:.2f} mm/s RMS (split-half r "
@@ -169,7 +178,8 @@ def run(args) -> int:
     profile = load_profile(args.profile) if args.profile is not None else default_profile()
     options = CalibrationOptions(phases=args.phases, fit=args.fit, params=tuple(args.params), method=args.method,
                                  max_evals=args.max_evals, leave_one_out=not args.no_loo, nthread=args.threads,
-                                 noise_draws=args.noise_draws, scan_mu=args.scan_mu, name=args.name)
+                                 noise_draws=args.noise_draws, scan_mu=args.scan_mu,
+                                 read_traces=args.read_traces, name=args.name)
     bar = progress_bar(total=None, desc="calibrate", unit="sim")
     with bar:
         def advance(n: int, total: int) -> None:

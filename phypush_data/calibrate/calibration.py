@@ -20,7 +20,7 @@ import numpy as np
 
 from phypush_data.calibrate import fit as fitting
 from phypush_data.calibrate.conditions import Condition, RealPush, load_conditions
-from phypush_data.calibrate.label_scan import BestMu, best_mu
+from phypush_data.calibrate.label_scan import BestMu, SimReading, best_mu, simulator_reading
 from phypush_data.calibrate.noise import ApproachRipple, NoiseModel, approach_ripple, fit_noise
 from phypush_data.calibrate.report import ConditionReport, compare_condition, variant_labels
 from phypush_data.calibrate.simulation import SimRequest, check_geometry, simulate_traces
@@ -48,11 +48,12 @@ class CalibrationOptions:
     noise_draws: int = 0
     seed: int = 0
     scan_mu: bool = False  # also find, per condition, the μ that fits best at its mass (label_scan.py)
+    read_traces: bool = False  # also the simulator's own (m, μ) reading of each real mean trace
     name: str | None = None  # of the written profile (default: the start's, + "_fitted" after a fit)
 
     def planned_evaluations(self, n_conditions: int) -> int:
         """Simulator evaluations a progress bar should expect (fits may stop earlier)."""
-        scan = 2 if self.scan_mu else 0  # a coarse and a fine batch
+        scan = (2 if self.scan_mu else 0) + (2 if self.read_traces else 0)  # a coarse and a fine batch each
         if not self.fit:
             return 1 + scan
         loo = n_conditions if self.leave_one_out and n_conditions > 1 else 0
@@ -61,7 +62,8 @@ class CalibrationOptions:
     def to_dict(self) -> dict:
         return {"phases": self.phases, "rule": self.rule.to_dict(), "fit": self.fit, "params": list(self.params),
                 "method": self.method, "max_evals": self.max_evals, "leave_one_out": self.leave_one_out,
-                "noise_draws": self.noise_draws, "seed": self.seed, "scan_mu": self.scan_mu}
+                "noise_draws": self.noise_draws, "seed": self.seed, "scan_mu": self.scan_mu,
+                "read_traces": self.read_traces}
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,7 @@ class CalibrationResult:
     options: CalibrationOptions = field(default_factory=CalibrationOptions)
     ripple: ApproachRipple | None = None  # the approach's common ripple (noise.approach_ripple)
     best_mu: list[BestMu] | None = None  # options.scan_mu: at the start profile
+    readings: list[SimReading] | None = None  # options.read_traces: at the start profile
 
     def summary(self, reports: Sequence[ConditionReport]) -> dict:
         return {"mean_rmse_mm_s": float(np.mean([1e3 * r.rmse_mps for r in reports])),
@@ -122,6 +125,8 @@ class CalibrationResult:
         }
         if self.best_mu is not None:
             d["best_mu"] = [b.to_dict(traces=traces) for b in self.best_mu]
+        if self.readings is not None:
+            d["simulator_reading"] = [r.to_dict() for r in self.readings]
         if self.fit is not None:
             d["fit"] = {"method": self.fit.method, "values": self.fit.values(),
                         "scale_factors": {p.text: x for p, x in zip(self.fit.params, self.fit.x) if p.scale},
@@ -284,6 +289,9 @@ def calibrate(paths, profile, options: CalibrationOptions = CalibrationOptions()
                                ripple=ripple)
     if options.scan_mu:
         result.best_mu = best_mu(profile, prepared, options)
+        advance(2)
+    if options.read_traces:
+        result.readings = simulator_reading(profile, prepared, options)
         advance(2)
     if options.fit:
         folds = list(range(len(prepared))) if options.leave_one_out and len(prepared) > 1 else []

@@ -245,3 +245,19 @@ def test_fit_recovers_a_known_perturbation(real_like, tmp_path, capsys):
     assert data_main(argv + ["--no-loo"]) == 0
     capsys.readouterr()
     assert load_profile(again).values == fitted.values
+
+
+def test_the_scans_run_from_the_command_line(real_like, tmp_path, capsys):
+    """--scan-mu and --read-traces on the real-like conditions (made at the perturbed profile and
+    scored at the start one): the text and the report carry one line / entry per condition."""
+    argv = ["calibrate", str(real_like / "published" / CONDITIONS[0][0]), str(real_like / "own.mcap"),
+            "--scan-mu", "--read-traces", "--phases", "1", "--threads", "2", "--profile", str(START_PATH),
+            "--report", str(tmp_path / "report")]
+    assert data_main(argv) == 0
+    text = capsys.readouterr().out
+    assert "best μ at the labelled mass" in text and "what the simulator reads" in text
+    d = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert [b["condition"] for b in d["best_mu"]] == [c[0] for c in CONDITIONS]
+    for b, r, (_, mass, mu) in zip(d["best_mu"], d["simulator_reading"], CONDITIONS):
+        assert b["mu_label"] == mu and b["rmse_best_mm_s"] <= b["rmse_label_mm_s"]
+        assert r["mass_label_kg"] == mass and r["rmse_mm_s"] <= b["rmse_best_mm_s"] + 1e-9  # 2-D ⊇ 1-D
