@@ -106,11 +106,13 @@ def test_cli_records_pushes_through_libfranka_over_localhost(server, tmp_path, c
     assert [p["samples"] for p in report["pushes"]] == [100, 100] and not report["stopped_early"]
     rec = read_recording(tmp_path / "s.mcap")
     assert rec.integrity.ok and rec.session.settings["backend"] == "pylibfranka"
-    for push in rec.pushes:
+    for push, reported in zip(rec.pushes, report["pushes"]):
         ee = push.ee
         assert push.status is PushStatus.OK and push.complete
         dt_ms = np.diff(ee.t_ns) / 1e6  # the robot's clock: 10 ms boundaries (a missed state shifts one)
-        assert np.all(np.abs(dt_ms - 10) <= 2) and np.mean(dt_ms == 10) > 0.9
+        regular = np.all(np.abs(dt_ms - 10) <= 2) and np.mean(dt_ms == 10) > 0.9
+        # a push whose clock was not regular must say so (the load case above), never pass silently
+        assert regular or set(reported["flags"]) & timing, (dt_ms, reported)
         np.testing.assert_allclose(ee.joint_position_rad[0], START_Q, atol=0.03)  # moved to the start pose
         np.testing.assert_array_equal(ee.cmd_linear_velocity_mps, np.tile([0.0, 0.08, 0.0], (100, 1)))
         # the server's arm really moved along +Y under the integrated-velocity controller. (The
