@@ -271,7 +271,8 @@ def calibrate(paths, profile, options: CalibrationOptions = CalibrationOptions()
     prepared = prepare(conditions, options.rule, warnings)
     if options.fit:
         fitting.parse_parameters(options.params, profile)  # bad --params: fail before any simulation
-    noise = fit_noise((q, s) for p in prepared for q, s in zip(p.pushes, p.starts))
+    pairs = [(q, s) for p in prepared for q, s in zip(p.pushes, p.starts)]  # (real push, window start)
+    noise = fit_noise(pairs)
     if noise is None:
         warnings.append("too few steady real samples to fit a noise model; the profile keeps its own")
     planned = options.planned_evaluations(len(prepared))
@@ -284,9 +285,8 @@ def calibrate(paths, profile, options: CalibrationOptions = CalibrationOptions()
                                     float(profile.get("noise_ar2")))
     start = score(profile, prepared, options, sim_noise)
     advance(1)
-    ripple = approach_ripple((q, s) for p in prepared for q, s in zip(p.pushes, p.starts))
     result = CalibrationResult(prepared, noise, start, profile, profile, warnings=warnings, options=options,
-                               ripple=ripple)
+                               ripple=approach_ripple(pairs))
     if options.scan_mu:
         result.best_mu = best_mu(profile, prepared, options)
         advance(2)

@@ -1,7 +1,6 @@
 """benchmarks/information_bound.py: its covariance, its bound and its Jacobian are what they claim."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -9,15 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from factories import load_benchmark
 from phypush_data.calibrate.noise import NoiseModel
 from phypush_data.robot.profile import default_profile
 from phypush_data.robot.randomization import load_randomization
 
 REPO = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("information_bound", REPO / "benchmarks" / "information_bound.py")
-ib = importlib.util.module_from_spec(_spec)
-sys.modules["information_bound"] = ib  # dataclasses look their module up
-_spec.loader.exec_module(ib)
+ib = load_benchmark("information_bound")
 
 
 def test_ar2_covariance_is_the_noise_models_own():
